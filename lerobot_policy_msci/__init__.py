@@ -1,0 +1,18 @@
+"""lerobot_policy_msci: the MSCI one-step shortcut policy as a LeRobot plugin.
+
+Importing the package registers the ``msci`` policy type with LeRobot; LeRobot's plugin discovery
+imports it automatically for every installed distribution named ``lerobot_policy_*``.
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("lerobot_policy_msci")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0+unknown"
+
+from .configuration_msci import MsciConfig
+from .modeling_msci import MsciPolicy
+from .processor_msci import make_msci_pre_post_processors
+
+__all__ = ["MsciConfig", "MsciPolicy", "make_msci_pre_post_processors", "__version__"]

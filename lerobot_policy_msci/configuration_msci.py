@@ -1,0 +1,258 @@
+"""Configuration of the MSCI policy (Multi-Step Consistent Integration shortcut model)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
+from lerobot.optim import AdamWConfig
+from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
+
+from .aga import GRADIENT_MODES
+from .shortcut import CONSISTENCY_SCHEDULES
+
+@PreTrainedConfig.register_subclass("msci")
+@dataclass
+class MsciConfig(PreTrainedConfig):
+    """Configuration class for MsciPolicy.
+
+    MSCI is a shortcut flow-matching action model conditioned on the step size d. It is trained with
+    a flow-matching loss (d = 0) plus a multi-step consistency loss whose targets are k small Euler
+    steps of the model itself along one trajectory, the two combined by Adaptive Gradient Allocation
+    (AGA). It samples an action chunk in `num_inference_steps` steps, 1 by default.
+
+    Inputs: "observation.state" and/or "observation.environment_state", and any number of
+    "observation.images.*" cameras. Output: "action".
+
+    Args:
+        n_obs_steps: Number of observation steps the policy sees (the current one and the ones before).
+        horizon: Length of the generated action chunk, counted from the first observation step.
+        n_action_steps: Actions of each chunk that are executed before a new chunk is generated. Must be
+            <= horizon - n_obs_steps + 1.
+        drop_n_last_frames: Frames at the end of each episode that are not used as training samples, to
+            avoid chunks made mostly of padding (as Diffusion Policy does).
+        normalization_mapping: Normalization mode per feature type. Actions are scaled to [-1, 1] so that
+            they live at the scale of the Gaussian prior.
+
+        vision_backbone: Image backbone. Only "resnet18" (torchvision), as in the paper.
+        pretrained_backbone_weights_path: Optional local path to a torchvision ResNet-18 state dict
+            (for example resnet18-f37072fd.pth). None means random initialisation; nothing is downloaded.
+        use_group_norm: Replace the ResNet's BatchNorm with GroupNorm (16 channels per group). Must be
+            False when loading pretrained weights.
+        crop_shape: Optional (H, W) crop applied to every image before the ResNet; random while training
+            when `crop_is_random`, centred at inference.
+        crop_is_random: See `crop_shape`.
+        spatial_softmax_num_keypoints: Keypoints extracted from each ResNet feature map.
+        obs_token_dim: Width of the observation tokens and of the fusion transformer.
+        fusion_num_layers: Layers of the transformer that fuses state and image tokens.
+        fusion_num_heads: Attention heads of the fusion transformer.
+
+        hidden_dim: Width of UDiT1d.
+        num_heads: Attention heads of UDiT1d. hidden_dim / num_heads must be even (RoPE).
+        num_encoder_layers: DiT blocks in each half of the U; the network has 2 * this + 1 blocks.
+        mlp_ratio: MLP width of each DiT block, as a multiple of hidden_dim.
+        dropout: Dropout in UDiT1d and in the fusion transformer.
+
+        num_step_levels: Step sizes for the consistency targets are d = 2^-i for i up to this number
+            (7 means d down to 1/128, as in the Shortcut model).
+        consistency_fraction: Fraction of each batch that is used for the multi-step consistency loss;
+            the rest gets the flow-matching loss. The paper uses 1/4 to 1/8.
+        consistency_schedule: Step count k of the consistency targets over training; one of
+            "8", "4", "8-2", "4-2", "random", "4-8-2" (the paper's ablation), or "2" (Shortcut's target). The default "4-8-2" has the
+            best average in the paper.
+        consistency_schedule_steps: Number of training steps over which a multi-phase schedule is split
+            into equal phases; after it the last phase continues. Set it to your `--steps`.
+        use_ema_targets: Compute the consistency targets with an exponential moving average of the
+            velocity network instead of the online one. The paper uses the model itself (False).
+        ema_decay: Decay of that moving average.
+
+        use_aga: Combine the two losses' gradients with AGA. False sums the losses (the Shortcut baseline
+            uses False with the "2"-step targets of `consistency_schedule`).
+        aga_c_init: Initial c, in (0, 1]. The paper's ablation finds 1.0 best.
+        aga_gamma: γ of c_new = c·exp(γ(v2/v1 − 1)). Not given in the paper.
+        aga_beta: β of the moving average c = βc + (1 − β)c_new, in [0, 1). Not given in the paper.
+        aga_n_start: Steps of PCGrad before the closed-form allocation starts.
+        aga_gradient_mode: How the AGA direction reaches lerobot-train's `backward`: "surrogate" (a loss
+            Σ p·g whose gradient is the AGA direction; two backward passes per step in total) or
+            "reweighted_loss" (α1·L_FM + α2·L_MC, which needs a third backward pass).
+
+        codebook_size: Size of the Gaussian codebook prior that noise for the consistency targets and
+            for inference is drawn from. 0 means plain Gaussian noise.
+        codebook_seed: Seed of the codebook. The codebook itself is saved with the weights.
+        num_inference_steps: Euler steps at inference, each conditioned on d = 1/N. 1 is one-step (1 NFE).
+
+        do_mask_loss_for_padding: Leave copy-padded actions past the episode end out of the losses.
+    """
+
+    # Inputs / output structure.
+    n_obs_steps: int = 2
+    horizon: int = 16
+    n_action_steps: int = 8
+    drop_n_last_frames: int = 7  # horizon - n_action_steps - n_obs_steps + 1
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.MEAN_STD,
+            "STATE": NormalizationMode.MIN_MAX,
+            "ENV": NormalizationMode.MIN_MAX,
+            "ACTION": NormalizationMode.MIN_MAX,
+        }
+    )
+
+    # Observation encoders.
+    vision_backbone: str = "resnet18"
+    pretrained_backbone_weights_path: str | None = None
+    use_group_norm: bool = True
+    crop_shape: tuple[int, int] | None = None
+    crop_is_random: bool = True
+    spatial_softmax_num_keypoints: int = 32
+    obs_token_dim: int = 256
+    fusion_num_layers: int = 2
+    fusion_num_heads: int = 4
+
+    # UDiT1d.
+    hidden_dim: int = 256
+    num_heads: int = 8
+    num_encoder_layers: int = 2
+    mlp_ratio: float = 4.0
+    dropout: float = 0.0
+
+    # Shortcut schedule and multi-step consistency.
+    num_step_levels: int = 7
+    consistency_fraction: float = 0.25
+    consistency_schedule: str = "4-8-2"
+    consistency_schedule_steps: int = 100_000
+    use_ema_targets: bool = False
+    ema_decay: float = 0.999
+
+    # Adaptive Gradient Allocation.
+    use_aga: bool = True
+    aga_c_init: float = 1.0
+    aga_gamma: float = 0.5
+    aga_beta: float = 0.9
+    aga_n_start: int = 500
+    aga_gradient_mode: str = "surrogate"
+
+    # Codebook prior and inference.
+    codebook_size: int = 1024
+    codebook_seed: int = 0
+    num_inference_steps: int = 1
+
+    # Loss.
+    do_mask_loss_for_padding: bool = False
+
+    # Training presets: AdamW at the paper's learning rate, cosine with warm-up.
+    optimizer_lr: float = 1e-4
+    optimizer_betas: tuple[float, float] = (0.95, 0.999)
+    optimizer_eps: float = 1e-8
+    optimizer_weight_decay: float = 1e-6
+    optimizer_grad_clip_norm: float = 10.0
+    scheduler_warmup_steps: int = 500
+
+    def __post_init__(self):
+        super().__post_init__()
+        _require(self.n_obs_steps >= 1, "n_obs_steps", ">= 1", self.n_obs_steps)
+        _require(self.horizon >= 1, "horizon", ">= 1", self.horizon)
+        _require(
+            1 <= self.n_action_steps <= self.horizon - self.n_obs_steps + 1,
+            "n_action_steps",
+            f"in [1, horizon - n_obs_steps + 1] = [1, {self.horizon - self.n_obs_steps + 1}]",
+            self.n_action_steps,
+        )
+        _require(self.drop_n_last_frames >= 0, "drop_n_last_frames", ">= 0", self.drop_n_last_frames)
+        _require(self.vision_backbone == "resnet18", "vision_backbone", '"resnet18"', self.vision_backbone)
+        _require(
+            not (self.use_group_norm and self.pretrained_backbone_weights_path),
+            "use_group_norm",
+            "False when pretrained_backbone_weights_path is set (the weights were trained with BatchNorm)",
+            self.use_group_norm,
+        )
+        if self.crop_shape is not None:
+            _require(
+                len(self.crop_shape) == 2 and all(int(s) > 0 for s in self.crop_shape),
+                "crop_shape", "a pair of positive integers (H, W) or None", self.crop_shape,
+            )
+        for name in ("spatial_softmax_num_keypoints", "obs_token_dim", "fusion_num_layers", "fusion_num_heads",
+                     "hidden_dim", "num_heads", "num_encoder_layers"):
+            _require(getattr(self, name) >= 1, name, ">= 1", getattr(self, name))
+        _require(self.obs_token_dim % self.fusion_num_heads == 0, "obs_token_dim",
+                 f"divisible by fusion_num_heads={self.fusion_num_heads}", self.obs_token_dim)
+        _require(self.hidden_dim % self.num_heads == 0 and (self.hidden_dim // self.num_heads) % 2 == 0,
+                 "hidden_dim", f"divisible by num_heads={self.num_heads} into an even head size (RoPE)",
+                 self.hidden_dim)
+        _require(self.mlp_ratio > 0, "mlp_ratio", "> 0", self.mlp_ratio)
+        _require(0.0 <= self.dropout < 1.0, "dropout", "in [0, 1)", self.dropout)
+
+        _require(self.consistency_schedule in CONSISTENCY_SCHEDULES, "consistency_schedule",
+                 f"one of {list(CONSISTENCY_SCHEDULES)}", self.consistency_schedule)
+        max_k = max(CONSISTENCY_SCHEDULES[self.consistency_schedule])
+        min_levels = (max_k - 1).bit_length()
+        _require(self.num_step_levels >= min_levels, "num_step_levels",
+                 f">= {min_levels} so that {max_k} steps of the smallest size fit in [0, 1]", self.num_step_levels)
+        _require(0.0 < self.consistency_fraction < 1.0, "consistency_fraction",
+                 "in (0, 1) (the paper uses 1/8 to 1/4)", self.consistency_fraction)
+        _require(self.consistency_schedule_steps >= 1, "consistency_schedule_steps", ">= 1",
+                 self.consistency_schedule_steps)
+        _require(0.0 < self.ema_decay < 1.0, "ema_decay", "in (0, 1)", self.ema_decay)
+
+        _require(0.0 < self.aga_c_init <= 1.0, "aga_c_init", "in (0, 1]", self.aga_c_init)
+        _require(self.aga_gamma >= 0.0, "aga_gamma", ">= 0", self.aga_gamma)
+        _require(0.0 <= self.aga_beta < 1.0, "aga_beta", "in [0, 1)", self.aga_beta)
+        _require(self.aga_n_start >= 0, "aga_n_start", ">= 0", self.aga_n_start)
+        _require(self.aga_gradient_mode in GRADIENT_MODES, "aga_gradient_mode", f"one of {list(GRADIENT_MODES)}",
+                 self.aga_gradient_mode)
+
+        _require(self.codebook_size >= 0, "codebook_size", ">= 0 (0 disables the codebook)", self.codebook_size)
+        _require(self.num_inference_steps >= 1, "num_inference_steps", ">= 1", self.num_inference_steps)
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            betas=self.optimizer_betas,
+            eps=self.optimizer_eps,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
+
+    def get_scheduler_preset(self) -> CosineAnnealingWithWarmupSchedulerConfig:
+        return CosineAnnealingWithWarmupSchedulerConfig(num_warmup_steps=self.scheduler_warmup_steps)
+
+    def validate_features(self) -> None:
+        if self.action_feature is None:
+            raise ValueError(f"msci needs an 'action' output feature; got output features {list(self.output_features)}")
+        if len(self.action_feature.shape) != 1:
+            raise ValueError(f"action: expected a 1-D action vector, got shape {self.action_feature.shape}")
+        if not self.state_features and not self.image_features:
+            raise ValueError(
+                "msci needs at least one state ('observation.state' or 'observation.environment_state') or image "
+                f"input; got input features {list(self.input_features)}"
+            )
+        for key, ft in self.image_features.items():
+            if len(ft.shape) != 3:
+                raise ValueError(f"{key}: expected an image feature of shape (C, H, W), got {ft.shape}")
+            if self.crop_shape is not None and (self.crop_shape[0] > ft.shape[1] or self.crop_shape[1] > ft.shape[2]):
+                raise ValueError(f"crop_shape {tuple(self.crop_shape)} must fit in {key} of shape {ft.shape}")
+
+    @property
+    def state_features(self) -> dict[str, PolicyFeature]:
+        """The state-like inputs (robot state and environment state), each encoded by its own MLP."""
+        return {
+            key: ft for key, ft in (self.input_features or {}).items() if ft.type in (FeatureType.STATE, FeatureType.ENV)
+        }
+
+    @property
+    def observation_delta_indices(self) -> list:
+        return list(range(1 - self.n_obs_steps, 1))
+
+    @property
+    def action_delta_indices(self) -> list:
+        return list(range(1 - self.n_obs_steps, 1 - self.n_obs_steps + self.horizon))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
+
+
+def _require(ok: bool, name: str, allowed: str, got) -> None:
+    if not ok:
+        raise ValueError(f"MsciConfig.{name} must be {allowed}; got {got!r}")

@@ -1,0 +1,356 @@
+"""MSCI policy: "Imitation Learning Policy based on Multi-Step Consistent Integration Shortcut Model".
+
+A shortcut flow-matching model v(a_t, t, d | o) over action chunks, trained with a flow-matching
+loss and a multi-step consistency loss combined by Adaptive Gradient Allocation, and sampled in
+one step by default.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from collections import deque
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from huggingface_hub import ModelCard
+from torch import Tensor, nn
+
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.policies.utils import populate_queues
+from lerobot.utils.constants import ACTION
+
+from .aga import AdaptiveGradientAllocation
+from .codebook import GaussianCodebook
+from .configuration_msci import MsciConfig
+from .encoders import ObservationEncoder
+from .shortcut import consistency_step_count, euler_sample, interpolate, multi_step_targets, sample_consistency_times
+from .udit1d import UDiT1d
+
+ACTION_IS_PAD = "action_is_pad"
+
+
+class MsciPolicy(PreTrainedPolicy):
+    """LeRobot policy wrapper: observation queues, action queue, training losses and AGA."""
+
+    config_class = MsciConfig
+    name = "msci"
+
+    def __init__(self, config: MsciConfig, dataset_stats=None, dataset_meta=None, **kwargs):
+        """``dataset_stats`` and ``dataset_meta`` are passed by ``make_policy``; normalization happens in
+        the processor pipeline, so they are not needed here."""
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.model = MsciModel(config)
+        self.aga = (
+            AdaptiveGradientAllocation(config.aga_c_init, config.aga_gamma, config.aga_beta, config.aga_n_start,
+                                       config.aga_gradient_mode)
+            if config.use_aga else None
+        )
+        # Counts training forward passes; drives the consistency step-count schedule and is saved
+        # with the weights so that a resumed run continues the schedule.
+        self.register_buffer("training_step", torch.tensor(0, dtype=torch.int64))
+        self._queues: dict[str, deque] = {}
+        self.reset()
+
+    @property
+    def observation_keys(self) -> list[str]:
+        return list(self.config.state_features) + list(self.config.image_features)
+
+    def get_optim_params(self) -> list[nn.Parameter]:
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def reset(self):
+        """Clear the observation history and the action queue; call on every env reset."""
+        self._queues = {key: deque(maxlen=self.config.n_obs_steps) for key in self.observation_keys}
+        self._queues[ACTION] = deque(maxlen=self.config.n_action_steps)
+
+    # ----------------------------------------------------------------------------- inference
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """(B, n_action_steps, action_dim) actions starting at the current observation.
+
+        ``batch`` holds either single frames, (B, ...) per feature, which are appended to the observation
+        history (the first frame fills it), or whole histories, (B, n_obs_steps, ...). ``noise`` of shape
+        (B, horizon, action_dim) replaces the draw from the codebook.
+        """
+        if self._is_single_frame(batch):
+            self._observe(batch)
+            observations = self._history()
+        else:
+            observations = self._stacked_observations(batch)
+        return self._chunk(observations, noise)
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """One action per call; a new chunk is generated every ``n_action_steps`` calls."""
+        self._observe(batch)
+        if len(self._queues[ACTION]) == 0:
+            actions = self._chunk(self._history(), noise)
+            self._queues[ACTION].extend(actions.transpose(0, 1))
+        return self._queues[ACTION].popleft()
+
+    def _chunk(self, observations: dict[str, Tensor], noise: Tensor | None) -> Tensor:
+        actions = self.model.generate(observations, self.config.num_inference_steps, noise)
+        start = self.config.n_obs_steps - 1
+        return actions[:, start:start + self.config.n_action_steps]
+
+    def _is_single_frame(self, batch: dict[str, Tensor]) -> bool:
+        self._check_keys(batch)
+        key = self.observation_keys[0]
+        return batch[key].dim() == len(self._feature_shape(key)) + 1
+
+    def _observe(self, batch: dict[str, Tensor]) -> None:
+        self._check_keys(batch)
+        frames = {}
+        for key in self.observation_keys:
+            x = batch[key]
+            expected = self._feature_shape(key)
+            if x.dim() != len(expected) + 1 or tuple(x.shape[1:]) != expected:
+                raise ValueError(f"{key}: expected one frame per batch item, shape (B, {', '.join(map(str, expected))}),"
+                                 f" got {tuple(x.shape)}")
+            if not torch.isfinite(x).all():
+                raise ValueError(f"{key}: observation contains NaN or inf")
+            frames[key] = x
+        self._queues = populate_queues(self._queues, frames)
+
+    def _history(self) -> dict[str, Tensor]:
+        return {key: torch.stack(list(self._queues[key]), dim=1) for key in self.observation_keys}
+
+    def _stacked_observations(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Observations of shape (B, n_obs_steps, ...); with n_obs_steps = 1, (B, ...) is accepted too."""
+        self._check_keys(batch)
+        observations = {}
+        for key in self.observation_keys:
+            x = batch[key]
+            n_feature_dims = len(self._feature_shape(key))
+            if self.config.n_obs_steps == 1 and x.dim() == n_feature_dims + 1:
+                x = x.unsqueeze(1)
+            if x.dim() != n_feature_dims + 2 or x.shape[1] != self.config.n_obs_steps:
+                raise ValueError(f"{key}: expected shape (B, n_obs_steps={self.config.n_obs_steps}, "
+                                 f"{', '.join(map(str, self._feature_shape(key)))}), got {tuple(x.shape)}")
+            observations[key] = x
+        return observations
+
+    def _feature_shape(self, key: str) -> tuple[int, ...]:
+        return tuple(self.config.input_features[key].shape)
+
+    def _check_keys(self, batch: dict[str, Tensor]) -> None:
+        missing = [key for key in self.observation_keys if key not in batch]
+        if missing:
+            raise KeyError(f"msci: observation features {missing} are missing from the batch; "
+                           f"expected {self.observation_keys}, got {sorted(k for k in batch if isinstance(k, str))}")
+
+    # ----------------------------------------------------------------------------- training
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        """Training loss: L_FM and L_MC, combined by AGA (or summed when ``use_aga`` is False)."""
+        observations = self._stacked_observations(batch)
+        if ACTION not in batch:
+            raise KeyError("msci: the training batch has no 'action'")
+        actions = batch[ACTION]
+        expected = (self.config.horizon, self.config.action_feature.shape[0])
+        if actions.dim() != 3 or tuple(actions.shape[1:]) != expected:
+            raise ValueError(f"action: expected shape (B, horizon, action_dim) = (B, {expected[0]}, {expected[1]}), "
+                             f"got {tuple(actions.shape)}")
+        action_is_pad = batch.get(ACTION_IS_PAD) if self.config.do_mask_loss_for_padding else None
+        if self.config.do_mask_loss_for_padding and action_is_pad is None:
+            raise KeyError("msci: do_mask_loss_for_padding=True needs 'action_is_pad' in the batch")
+
+        training = torch.is_grad_enabled() and self.training
+        step_count = consistency_step_count(self.config.consistency_schedule, int(self.training_step),
+                                            self.config.consistency_schedule_steps)
+        loss_fm, loss_mc = self.model.compute_losses(observations, actions, step_count, action_is_pad)
+        info = {"loss_fm": loss_fm.item(), "loss_mc": loss_mc.item(), "consistency_steps": float(step_count)}
+        if self.aga is not None and training:
+            loss, aga_stats = self.aga(loss_fm, loss_mc, self.get_optim_params())
+            info.update(aga_stats)
+        else:
+            loss = loss_fm + loss_mc
+        if training:
+            self.training_step += 1
+        return loss, info
+
+    def update(self) -> None:
+        """Called by lerobot-train after each optimizer step: advance the EMA target network."""
+        if self.model.ema_velocity is not None:
+            self.model.update_ema(self.config.ema_decay)
+
+    # ----------------------------------------------------------------------------- hub
+
+    def generate_model_card(self, dataset_repo_id: str, model_type: str, license: str | None, tags: list[str] | None,
+                            cfg=None, dataset_meta=None) -> ModelCard:
+        """A card that tells readers to install the plugin; LeRobot's generic card does not."""
+        return ModelCard(msci_model_card(self, dataset_repo_id, license, tags, cfg, dataset_meta))
+
+
+class MsciModel(nn.Module):
+    """The observation encoder, the UDiT1d velocity network and the codebook prior."""
+
+    def __init__(self, config: MsciConfig):
+        super().__init__()
+        self.config = config
+        action_dim = config.action_feature.shape[0]
+        self.obs_encoder = ObservationEncoder(
+            state_dims={key: ft.shape[0] for key, ft in config.state_features.items()},
+            image_shapes={key: tuple(ft.shape) for key, ft in config.image_features.items()},
+            image_modalities={key: "vision" for key in config.image_features},
+            n_obs_steps=config.n_obs_steps,
+            token_dim=config.obs_token_dim,
+            num_layers=config.fusion_num_layers,
+            num_heads=config.fusion_num_heads,
+            num_keypoints=config.spatial_softmax_num_keypoints,
+            use_group_norm=config.use_group_norm,
+            pretrained_weights_path=config.pretrained_backbone_weights_path,
+            crop_shape=config.crop_shape,
+            crop_is_random=config.crop_is_random,
+            dropout=config.dropout,
+        )
+        self.velocity = UDiT1d(action_dim, self.obs_encoder.output_dim, config.hidden_dim, config.num_heads,
+                               config.num_encoder_layers, config.mlp_ratio, config.dropout)
+        self.ema_velocity = None
+        if config.use_ema_targets:
+            self.ema_velocity = copy.deepcopy(self.velocity).requires_grad_(False)
+        self.codebook = GaussianCodebook(config.codebook_size, (config.horizon, action_dim), config.codebook_seed)
+
+    @torch.no_grad()
+    def update_ema(self, decay: float) -> None:
+        for ema, online in zip(self.ema_velocity.parameters(), self.velocity.parameters(), strict=True):
+            ema.lerp_(online, 1.0 - decay)
+
+    def generate(self, observations: dict[str, Tensor], num_steps: int, noise: Tensor | None = None) -> Tensor:
+        """Sample (B, horizon, action_dim) normalized actions in ``num_steps`` Euler steps."""
+        cond = self.obs_encoder(observations)
+        batch_size = cond.shape[0]
+        if noise is None:
+            noise = self.codebook.sample(batch_size)
+        expected = (batch_size, *self.codebook.sample_shape)
+        if tuple(noise.shape) != expected:
+            raise ValueError(f"noise: expected shape {expected}, got {tuple(noise.shape)}")
+        return euler_sample(lambda x, t, d: self.velocity(x, t, d, cond), noise.to(cond.dtype), num_steps)
+
+    def compute_losses(self, observations: dict[str, Tensor], actions: Tensor, step_count: int,
+                       action_is_pad: Tensor | None) -> tuple[Tensor, Tensor]:
+        """L_FM on the first part of the batch and L_MC on the rest (Algorithm 1)."""
+        batch_size = actions.shape[0]
+        n_consistency = max(1, round(batch_size * self.config.consistency_fraction))
+        n_flow = batch_size - n_consistency
+        if n_flow < 1:
+            raise ValueError(f"msci training needs a batch of at least 2 samples (one for each loss), got {batch_size}")
+        cond = self.obs_encoder(observations)
+        device = actions.device
+
+        # Flow matching at d = 0 on Gaussian noise.
+        x1_flow = actions[n_consistency:]
+        x0_flow = torch.randn_like(x1_flow)
+        t_flow = torch.rand(n_flow, device=device)
+        xt_flow = interpolate(x0_flow, x1_flow, t_flow)
+        target_flow = x1_flow - x0_flow
+
+        # Multi-step consistency on codebook noise: k Euler steps of size d, targets for j·d, j = 2..k.
+        x1_mc = actions[:n_consistency]
+        x0_mc = self.codebook.sample(n_consistency).to(x1_mc.dtype)
+        t_mc, d_mc = sample_consistency_times(n_consistency, step_count, self.config.num_step_levels, device=device)
+        xt_mc = interpolate(x0_mc, x1_mc, t_mc)
+        cond_mc = cond[:n_consistency]
+        teacher = self.ema_velocity if self.ema_velocity is not None else self.velocity
+        cond_teacher = cond_mc.detach()
+        targets = multi_step_targets(lambda x, t, d: teacher(x, t, d, cond_teacher), xt_mc, t_mc, d_mc, step_count)
+
+        # One student pass over the flow samples and every (sample, j) pair.
+        n_levels = step_count - 1
+        multiples = torch.arange(2, step_count + 1, device=device, dtype=d_mc.dtype)
+        pred = self.velocity(
+            torch.cat([xt_flow, xt_mc.repeat(n_levels, 1, 1)]),
+            torch.cat([t_flow, t_mc.repeat(n_levels)]),
+            torch.cat([torch.zeros_like(t_flow), (multiples[:, None] * d_mc[None]).flatten()]),
+            torch.cat([cond[n_consistency:], cond_mc.repeat(n_levels, 1)]),
+        )
+        pred_flow, pred_mc = pred[:n_flow], pred[n_flow:].reshape(n_levels, n_consistency, *actions.shape[1:])
+
+        valid = None if action_is_pad is None else (~action_is_pad).to(actions.dtype)[..., None]
+        loss_fm = _masked_mse(pred_flow, target_flow, None if valid is None else valid[n_consistency:])
+        # Sum over j = 2..k, as in the paper's L_MC.
+        loss_mc = sum(
+            _masked_mse(pred_mc[j], targets[j], None if valid is None else valid[:n_consistency]) for j in range(n_levels)
+        )
+        return loss_fm, loss_mc
+
+
+def _masked_mse(pred: Tensor, target: Tensor, valid: Tensor | None) -> Tensor:
+    error = F.mse_loss(pred, target.to(pred.dtype), reduction="none")
+    if valid is None:
+        return error.mean()
+    valid = valid.expand_as(error)
+    return (error * valid).sum() / valid.sum().clamp_min(1.0)
+
+
+def msci_model_card(policy: MsciPolicy, dataset_repo_id: str | None, license: str | None, tags: list[str] | None,
+                    cfg=None, dataset_meta=None) -> str:
+    """The README.md of a pushed msci policy."""
+    from . import __version__
+
+    config = policy.config
+    repo_id = config.repo_id or "<user>/<policy>"
+    all_tags = sorted(set(tags or []) | {"robotics", "lerobot", "msci", "lerobot_policy_msci"})
+    n_params = sum(p.numel() for p in policy.parameters())
+    keys = ["n_obs_steps", "horizon", "n_action_steps", "num_inference_steps", "consistency_schedule",
+            "consistency_fraction", "use_aga", "aga_c_init", "aga_n_start", "codebook_size", "hidden_dim",
+            "num_encoder_layers"]
+    summary = json.dumps({k: getattr(config, k) for k in keys}, indent=2)
+    training = "Training details were not recorded."
+    if cfg is not None:
+        training = (f"- steps: {cfg.steps}\n- batch size: {cfg.batch_size}\n- seed: {cfg.seed}\n"
+                    f"- optimizer: {getattr(cfg.optimizer, 'type', None)}, lr {getattr(cfg.optimizer, 'lr', None)}")
+    dataset = f"`{dataset_repo_id}`" if dataset_repo_id else "unknown"
+    if dataset_meta is not None:
+        dataset += f" ({dataset_meta.total_episodes} episodes, {dataset_meta.total_frames} frames, {dataset_meta.fps} fps)"
+    aga = "off" if policy.aga is None else f"on, c = {float(policy.aga.c):.4f} after {int(policy.aga.step)} steps"
+    front_matter = "\n".join(
+        ["---", "library_name: lerobot", "pipeline_tag: robotics", f"license: {license or 'apache-2.0'}", "tags:"]
+        + [f"- {t}" for t in all_tags]
+        + ([f"datasets: {dataset_repo_id}"] if dataset_repo_id else [])
+        + ["---"]
+    )
+    return f"""{front_matter}
+
+# MSCI policy
+
+An MSCI (Multi-Step Consistent Integration shortcut model) policy for LeRobot: a shortcut
+flow-matching model that generates an action chunk in {config.num_inference_steps} step(s).
+
+## Install the plugin first
+
+This policy type is not built into LeRobot. Install the plugin (version {__version__} wrote this card)
+in the same environment as LeRobot 0.6.x:
+
+```bash
+pip install lerobot_policy_msci
+```
+
+LeRobot then discovers the `msci` policy type by itself.
+
+## Use
+
+```bash
+lerobot-eval --policy.path={repo_id} --env.type=<env> --eval.n_episodes=50
+lerobot-rollout --policy.path={repo_id} --robot.type=<robot> ...
+```
+
+## Training
+
+- dataset: {dataset}
+- parameters: {n_params:,}
+- AGA: {aga}
+{training}
+
+Evaluation numbers are not part of this card unless added by the author.
+
+## Config (excerpt)
+
+```json
+{summary}
+```
+"""
