@@ -161,7 +161,8 @@ class AdaptiveGradientAllocation(nn.Module):
         return AgaDecision(w1, w2, branch, cos, norm_fm, norm_mc)
 
     def forward(self, loss_fm: Tensor, loss_mc: Tensor, params: Sequence[nn.Parameter]) -> tuple[Tensor, dict]:
-        """Return a loss whose backward gives α1·g1 + α2·g2, and the AGA metrics as floats.
+        """Return a loss whose backward gives α1·g1 + α2·g2 and whose value is L_FM + L_MC, and the AGA
+        metrics as floats.
 
         Without gradients (an eval pass under ``torch.no_grad``) nothing is computed and the
         state is not advanced: the plain sum is returned.
@@ -175,16 +176,17 @@ class AdaptiveGradientAllocation(nn.Module):
         g1_sq, g2_sq, g1_dot_g2 = gradient_products(g1, g2)
         decision = self.decide(loss_fm.item(), loss_mc.item(), g1_sq, g2_sq, g1_dot_g2)
 
-        weighted_value = decision.weight_fm * loss_fm.detach() + decision.weight_mc * loss_mc.detach()
+        # The loss's value is L_FM + L_MC in both modes, so that the logged loss curve means the same
+        # thing whatever the weights; only its gradient carries the AGA direction.
+        loss_sum = (loss_fm + loss_mc).detach()
         if keep_graph:
             # lerobot-train's backward runs a third pass through the graph.
-            loss = decision.weight_fm * loss_fm + decision.weight_mc * loss_mc
+            weighted = decision.weight_fm * loss_fm + decision.weight_mc * loss_mc
         else:
-            # Σ p·g has gradient g w.r.t. p, so backward costs almost nothing; the value is
-            # shifted so that the logged loss is still the weighted loss.
+            # Σ p·g has gradient g w.r.t. p, so this backward costs almost nothing.
             combined = [decision.weight_fm * a + decision.weight_mc * b for a, b in zip(g1, g2, strict=True)]
-            linear = sum((p * g).sum() for p, g in zip(params, combined, strict=True))
-            loss = linear - linear.detach() + weighted_value
+            weighted = sum((p * g).sum() for p, g in zip(params, combined, strict=True))
+        loss = weighted - weighted.detach() + loss_sum
         stats = {
             "alpha1": decision.weight_fm,
             "alpha2": decision.weight_mc,

@@ -1,0 +1,46 @@
+"""Small LeRobotDatasets that the tests write themselves (nothing is downloaded)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+STATE_DIM = 4
+ACTION_DIM = 2
+IMAGE_SHAPE = (32, 32, 3)  # (H, W, C) as LeRobot stores images
+
+
+def make_state_image_dataset(root: Path, repo_id: str = "local/msci_test", episodes: int = 4, frames: int = 30,
+                             fps: int = 10, with_image: bool = True, seed: int = 0):
+    """A dataset with 'observation.state', optionally one camera, and 'action'.
+
+    The action is a fixed function of the state plus a per-episode sign, so there is something to learn
+    and the data is bimodal.
+    """
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    features = {
+        "observation.state": {"dtype": "float32", "shape": (STATE_DIM,), "names": [f"s{i}" for i in range(STATE_DIM)]},
+        "action": {"dtype": "float32", "shape": (ACTION_DIM,), "names": [f"a{i}" for i in range(ACTION_DIM)]},
+    }
+    if with_image:
+        features["observation.images.cam"] = {"dtype": "image", "shape": IMAGE_SHAPE, "names": ["height", "width", "channels"]}
+    dataset = LeRobotDataset.create(repo_id=repo_id, fps=fps, features=features, root=root, use_videos=False)
+    rng = np.random.default_rng(seed)
+    for episode in range(episodes):
+        sign = 1.0 if episode % 2 == 0 else -1.0
+        state = rng.normal(size=STATE_DIM).astype(np.float32)
+        for _ in range(frames):
+            action = np.array([sign * np.tanh(state[0]), state[1] - state[2]], dtype=np.float32)
+            frame = {"observation.state": state.copy(), "action": action, "task": "reach"}
+            if with_image:
+                image = np.zeros(IMAGE_SHAPE, dtype=np.uint8)
+                col = int((np.tanh(state[0]) + 1) * 15)
+                image[:, col:col + 2, 0] = 255
+                frame["observation.images.cam"] = image
+            dataset.add_frame(frame)
+            state = (state + 0.1 * np.concatenate([action, action])).astype(np.float32)
+        dataset.save_episode()
+    dataset.finalize()
+    return dataset

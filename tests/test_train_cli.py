@@ -1,0 +1,81 @@
+"""The real `lerobot-train` CLI trains msci, checkpoints it and resumes it."""
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from safetensors.torch import load_file
+
+LERBOT_TRAIN = str(Path(sys.executable).parent / "lerobot-train")
+# A small network so that the CLI runs take seconds on a CPU.
+SMALL = ["--policy.hidden_dim=64", "--policy.num_heads=4", "--policy.num_encoder_layers=1",
+         "--policy.obs_token_dim=64", "--policy.fusion_num_layers=1", "--policy.codebook_size=64"]
+AGA_METRICS = ["loss_fm", "loss_mc", "alpha1", "alpha2", "aga_c", "grad_cos", "grad_norm_fm", "grad_norm_mc"]
+
+
+def _run(args, cwd, home):
+    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(home), WANDB_MODE="disabled")
+    proc = subprocess.run([LERBOT_TRAIN, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0, log[-5000:]
+    return log
+
+
+def _last_metric(log, name):
+    values = re.findall(rf"\b{name}:(-?[0-9.e+-]+)", log)
+    assert values, f"{name} was never logged"
+    return float(values[-1])
+
+
+@pytest.fixture(scope="module")
+def trained_run(state_image_dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("train") / "run"
+    home = out.parent / "home"
+    args = [f"--dataset.repo_id={state_image_dataset.repo_id}", f"--dataset.root={state_image_dataset.root}",
+            "--policy.type=msci", "--policy.push_to_hub=false", "--policy.device=cpu", "--policy.aga_n_start=8",
+            *SMALL, "--steps=24", "--batch_size=8", "--save_freq=12", "--log_freq=4", "--num_workers=0",
+            "--wandb.enable=false", f"--output_dir={out}"]
+    log = _run(args, out.parent, home)
+    # Keep the uninterrupted run's final checkpoint before the resumed run overwrites it.
+    final = out.parent / "uninterrupted_final"
+    shutil.copytree(out / "checkpoints" / "000024" / "pretrained_model", final)
+    return out, home, log, final
+
+
+def test_train_logs_aga_metrics_and_writes_checkpoints(trained_run):
+    out, _, log, _ = trained_run
+    for name in AGA_METRICS:
+        _last_metric(log, name)
+    # The PCGrad warm-up (8 steps) is over by the last log line, the closed form is in use.
+    assert _last_metric(log, "aga_pcgrad") == 0.0
+    for step in ("000012", "000024"):
+        model_dir = out / "checkpoints" / step / "pretrained_model"
+        for name in ("model.safetensors", "config.json", "train_config.json", "policy_preprocessor.json",
+                     "policy_postprocessor.json"):
+            assert (model_dir / name).is_file(), f"{step}/{name} missing"
+        assert (out / "checkpoints" / step / "training_state" / "optimizer_state.safetensors").is_file()
+    weights = load_file(out / "checkpoints" / "000024" / "pretrained_model" / "model.safetensors")
+    assert int(weights["aga.step"]) == 24 and int(weights["training_step"]) == 24
+    assert weights["model.codebook.entries"].shape == (64, 16, 2)
+
+
+def test_resume_continues_from_saved_aga_state(trained_run):
+    out, home, _, uninterrupted = trained_run
+    mid = load_file(out / "checkpoints" / "000012" / "pretrained_model" / "model.safetensors")
+    assert int(mid["aga.step"]) == 12 and int(mid["training_step"]) == 12
+    config = out / "checkpoints" / "000012" / "pretrained_model" / "train_config.json"
+    log = _run([f"--config_path={config}", "--resume=true"], out.parent, home)
+    logged_steps = [int(s) for s in re.findall(r"\bstep:(\d+)\b", log)]
+    assert logged_steps and min(logged_steps) > 12, logged_steps
+    resumed = load_file(out / "checkpoints" / "000024" / "pretrained_model" / "model.safetensors")
+    first = load_file(uninterrupted / "model.safetensors")
+    # The counters continue from the checkpoint rather than restarting at 0...
+    assert int(resumed["aga.step"]) == 24 and int(resumed["training_step"]) == 24
+    # ...and the codebook is the one saved with the model.
+    assert (resumed["model.codebook.entries"] == first["model.codebook.entries"]).all()
+    assert (resumed["model.codebook.entries"] == mid["model.codebook.entries"]).all()
+    assert 0.01 <= float(resumed["aga.c"]) <= 1.0
