@@ -55,7 +55,9 @@ def make_resnet18_trunk(use_group_norm: bool, pretrained_weights_path: str | Non
 
 
 class ImageEncoder(nn.Module):
-    """ResNet-18, spatial-softmax keypoints and a linear layer to the token width.
+    """ResNet-18, then spatial-softmax keypoints (where things are) next to the globally pooled
+    features (what is there), and a linear layer to the token width. The pooled features matter for
+    small images, whose feature map can be a single cell where keypoints carry nothing.
 
     An optional crop (random while training, centred at inference) is applied first.
     """
@@ -70,7 +72,7 @@ class ImageEncoder(nn.Module):
             # is fine, a 1-channel depth map is not) get their own first convolution.
             self.trunk[0] = nn.Conv2d(in_channels, 64, kernel_size=7, stride=2, padding=3, bias=False)
         self.keypoints = SpatialSoftmax(512, num_keypoints)
-        self.out = nn.Sequential(nn.Linear(2 * num_keypoints, token_dim), nn.SiLU())
+        self.out = nn.Sequential(nn.Linear(2 * num_keypoints + 512, token_dim), nn.SiLU())
         self.crop_shape = tuple(crop_shape) if crop_shape else None
         self.crop_is_random = crop_is_random
 
@@ -83,7 +85,8 @@ class ImageEncoder(nn.Module):
 
     def forward(self, images: Tensor) -> Tensor:
         """(N, C, H, W) -> (N, token_dim)."""
-        return self.out(self.keypoints(self.trunk(self._crop(images))))
+        features = self.trunk(self._crop(images))
+        return self.out(torch.cat([self.keypoints(features), features.mean(dim=(2, 3))], dim=-1))
 
 
 class ObservationEncoder(nn.Module):

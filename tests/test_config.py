@@ -1,0 +1,71 @@
+"""MsciConfig validation: every bad value names the field and the allowed range."""
+
+import pytest
+
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot_policy_msci import MsciConfig
+from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("n_action_steps", 16, "n_action_steps must be in \\[1, horizon - n_obs_steps \\+ 1\\] = \\[1, 15\\]; got 16"),
+        ("n_obs_steps", 0, "n_obs_steps must be >= 1"),
+        ("consistency_fraction", 0.0, "consistency_fraction must be in \\(0, 1\\)"),
+        ("consistency_fraction", 1.0, "consistency_fraction"),
+        ("aga_c_init", 0.0, "aga_c_init must be in \\(0, 1\\]; got 0.0"),
+        ("aga_c_init", 1.5, "aga_c_init must be in \\(0, 1\\]"),
+        ("aga_beta", 1.0, "aga_beta must be in \\[0, 1\\)"),
+        ("aga_gradient_mode", "magic", "aga_gradient_mode must be one of"),
+        ("consistency_schedule", "16-2", "consistency_schedule must be one of"),
+        ("num_step_levels", 2, "num_step_levels must be >= 3"),
+        ("codebook_size", -1, "codebook_size must be >= 0"),
+        ("num_inference_steps", 0, "num_inference_steps must be >= 1"),
+        ("vision_backbone", "resnet50", "vision_backbone must be"),
+        ("hidden_dim", 100, "hidden_dim must be divisible by num_heads=8"),
+        ("crop_shape", (0, 10), "crop_shape must be a pair of positive integers"),
+        ("ema_decay", 1.0, "ema_decay must be in \\(0, 1\\)"),
+    ],
+)
+def test_invalid_values_are_rejected_with_the_field_name(field, value, message):
+    with pytest.raises(ValueError, match=f"MsciConfig.{message}"):
+        MsciConfig(device="cpu", **{field: value})
+
+
+def test_pretrained_weights_need_batchnorm():
+    with pytest.raises(ValueError, match="use_group_norm"):
+        MsciConfig(device="cpu", pretrained_backbone_weights_path="/tmp/w.pth", use_group_norm=True)
+
+
+def test_defaults_follow_the_paper():
+    cfg = MsciConfig(device="cpu")
+    assert cfg.num_inference_steps == 1
+    assert cfg.use_aga and cfg.aga_c_init == 1.0
+    assert cfg.consistency_schedule == "4-8-2"
+    assert 1 / 8 <= cfg.consistency_fraction <= 1 / 4
+    assert cfg.optimizer_lr == 1e-4
+    assert cfg.get_optimizer_preset().type == "adamw"
+    assert cfg.get_scheduler_preset().type == "cosine_annealing_with_warmup"
+    assert set(CONSISTENCY_SCHEDULES) >= {"8", "4", "8-2", "4-2", "random", "4-8-2"}
+
+
+def test_features_are_validated():
+    cfg = MsciConfig(device="cpu", input_features={}, output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))})
+    with pytest.raises(ValueError, match="at least one state"):
+        cfg.validate_features()
+    cfg = MsciConfig(device="cpu", input_features={"observation.state": PolicyFeature(FeatureType.STATE, (3,))})
+    with pytest.raises(ValueError, match="'action' output feature"):
+        cfg.validate_features()
+    cfg = MsciConfig(device="cpu", crop_shape=(64, 64),
+                     input_features={"observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, 32, 32))},
+                     output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))})
+    with pytest.raises(ValueError, match="crop_shape \\(64, 64\\) must fit in observation.images.top"):
+        cfg.validate_features()
+
+
+def test_delta_indices_match_the_chunk():
+    cfg = MsciConfig(device="cpu", n_obs_steps=2, horizon=16)
+    assert cfg.observation_delta_indices == [-1, 0]
+    assert cfg.action_delta_indices == list(range(-1, 15))
+    assert cfg.reward_delta_indices is None

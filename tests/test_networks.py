@@ -1,0 +1,104 @@
+"""UDiT1d and the observation encoders, without LeRobot."""
+
+import pytest
+import torch
+
+from lerobot_policy_msci.encoders import ObservationEncoder
+from lerobot_policy_msci.udit1d import UDiT1d, apply_rotary, rotary_tables
+
+
+def _udit(**kw):
+    args = dict(action_dim=3, cond_dim=8, hidden_dim=32, num_heads=4, num_encoder_layers=2)
+    args.update(kw)
+    return UDiT1d(**args)
+
+
+def test_udit_output_shape_and_zero_init():
+    net = _udit()
+    x, t, d, c = torch.randn(5, 16, 3), torch.rand(5), torch.rand(5), torch.randn(5, 8)
+    out = net(x, t, d, c)
+    assert out.shape == (5, 16, 3)
+    # Zero-initialised output projection: training starts at v = 0.
+    assert torch.equal(out, torch.zeros_like(out))
+
+
+def test_udit_depends_on_t_d_obs_and_position():
+    torch.manual_seed(0)
+    net = _udit()
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    x, t, d, c = torch.randn(2, 8, 3), torch.rand(2), torch.rand(2), torch.randn(2, 8)
+    base = net(x, t, d, c)
+    assert not torch.allclose(base, net(x, t + 0.1, d, c))
+    assert not torch.allclose(base, net(x, t, d * 0.5, c))
+    assert not torch.allclose(base, net(x, t, d, c + 1))
+    # Without a position encoding self-attention is permutation-equivariant; RoPE breaks that.
+    assert not torch.allclose(net(x.flip(1), t, d, c), base.flip(1), atol=1e-5)
+
+
+def test_udit_has_long_skips_between_halves():
+    net = _udit(num_encoder_layers=3)
+    assert len(net.encoder) == len(net.decoder) == len(net.skip_fuse) == 3
+    assert net.skip_fuse[0].in_features == 2 * 32
+
+
+def test_rotary_preserves_norm_and_encodes_relative_position():
+    cos, sin = rotary_tables(10, 8, torch.device("cpu"))
+    q = torch.randn(1, 1, 1, 8).expand(1, 1, 10, 8)
+    k = torch.randn(1, 1, 1, 8).expand(1, 1, 10, 8)
+    rq, rk = apply_rotary(q, cos, sin), apply_rotary(k, cos, sin)
+    torch.testing.assert_close(rq.norm(dim=-1), q.norm(dim=-1))
+    scores = rq[0, 0] @ rk[0, 0].T
+    # Same offset, same score.
+    torch.testing.assert_close(scores[2, 5], scores[4, 7])
+
+
+def test_udit_rejects_bad_shapes():
+    with pytest.raises(ValueError, match="divisible"):
+        _udit(hidden_dim=30)
+    with pytest.raises(ValueError, match="expects x of shape"):
+        _udit()(torch.randn(2, 8, 4), torch.rand(2), torch.rand(2), torch.randn(2, 8))
+
+
+def _encoder(n_obs_steps=2, cameras=("observation.images.a",), channels=3, size=32):
+    return ObservationEncoder(
+        state_dims={"observation.state": 4},
+        image_shapes={k: (channels, size, size) for k in cameras},
+        image_modalities={k: "vision" for k in cameras},
+        n_obs_steps=n_obs_steps, token_dim=32, num_layers=1, num_heads=4, num_keypoints=8,
+    )
+
+
+@pytest.mark.parametrize("n_obs_steps", [1, 2])
+@pytest.mark.parametrize("cameras", [("observation.images.a",), ("observation.images.a", "observation.images.b")])
+def test_encoder_shapes(n_obs_steps, cameras):
+    enc = _encoder(n_obs_steps, cameras)
+    obs = {"observation.state": torch.randn(3, n_obs_steps, 4)}
+    obs.update({k: torch.rand(3, n_obs_steps, 3, 32, 32) for k in cameras})
+    assert enc(obs).shape == (3, 32)
+    # Cameras share one ResNet-18 per modality.
+    assert list(enc.image_encoders) == ["vision"]
+
+
+def test_encoder_uses_group_norm_and_sees_the_image():
+    enc = _encoder().eval()
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in enc.modules())
+    obs = {"observation.state": torch.zeros(2, 2, 4), "observation.images.a": torch.zeros(2, 2, 3, 32, 32)}
+    a = enc(obs)
+    obs["observation.images.a"] = torch.rand(2, 2, 3, 32, 32)
+    assert not torch.allclose(a, enc(obs))
+
+
+def test_encoder_errors_name_the_feature():
+    enc = _encoder()
+    with pytest.raises(ValueError, match="observation.images.a: expected images of shape \\(C, H, W\\) = \\(3, 32, 32\\), got \\(3, 24, 24\\)"):
+        enc({"observation.state": torch.randn(1, 2, 4), "observation.images.a": torch.rand(1, 2, 3, 24, 24)})
+    with pytest.raises(ValueError, match="observation.state: expected a tensor of shape \\(B, n_obs_steps, dim\\) with n_obs_steps=2"):
+        enc({"observation.state": torch.randn(1, 3, 4), "observation.images.a": torch.rand(1, 2, 3, 32, 32)})
+
+
+def test_encoder_handles_non_rgb_images():
+    enc = _encoder(channels=1)
+    obs = {"observation.state": torch.randn(2, 2, 4), "observation.images.a": torch.rand(2, 2, 1, 32, 32)}
+    assert enc(obs).shape == (2, 32)

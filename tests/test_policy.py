@@ -1,0 +1,166 @@
+"""MsciPolicy behaviour without the CLI: queues, losses, metrics and input errors."""
+
+import math
+
+import pytest
+import torch
+
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot_policy_msci import MsciConfig, MsciPolicy
+
+STATE, CAM = "observation.state", "observation.images.cam"
+
+
+def _policy(with_image=True, **overrides):
+    inputs = {STATE: PolicyFeature(FeatureType.STATE, (4,))}
+    if with_image:
+        inputs[CAM] = PolicyFeature(FeatureType.VISUAL, (3, 32, 32))
+    kw = dict(device="cpu", input_features=inputs, output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))},
+              hidden_dim=32, num_heads=2, num_encoder_layers=1, obs_token_dim=32, fusion_num_layers=1,
+              fusion_num_heads=2, codebook_size=16, aga_n_start=1)
+    kw.update(overrides)
+    return MsciPolicy(MsciConfig(**kw))
+
+
+def _train_batch(policy, batch_size=8):
+    cfg = policy.config
+    batch = {STATE: torch.randn(batch_size, cfg.n_obs_steps, 4), "action": torch.randn(batch_size, cfg.horizon, 2),
+             "action_is_pad": torch.zeros(batch_size, cfg.horizon, dtype=torch.bool)}
+    if CAM in cfg.input_features:
+        batch[CAM] = torch.rand(batch_size, cfg.n_obs_steps, 3, 32, 32)
+    return batch
+
+
+def _frame(batch_size=1):
+    return {STATE: torch.randn(batch_size, 4), CAM: torch.rand(batch_size, 3, 32, 32)}
+
+
+def test_select_action_generates_a_chunk_every_n_action_steps():
+    policy = _policy(n_action_steps=3).eval()
+    calls = []
+    original = policy.model.generate
+    policy.model.generate = lambda *a, **k: calls.append(1) or original(*a, **k)
+    actions = [policy.select_action(_frame(2)) for _ in range(7)]
+    assert all(a.shape == (2, 2) for a in actions)
+    assert len(calls) == 3  # calls 1, 4 and 7
+    policy.reset()
+    policy.select_action(_frame(2))
+    assert len(calls) == 4
+
+
+def test_one_step_inference_is_one_network_evaluation():
+    policy = _policy().eval()
+    evaluations = []
+    policy.model.velocity.register_forward_hook(lambda *a: evaluations.append(1))
+    policy.predict_action_chunk(_frame())
+    assert len(evaluations) == 1
+    policy.config.num_inference_steps = 4
+    evaluations.clear()
+    policy.predict_action_chunk(_frame())
+    assert len(evaluations) == 4
+
+
+def test_predict_action_chunk_accepts_histories_and_frames():
+    policy = _policy().eval()
+    history = {STATE: torch.randn(3, 2, 4), CAM: torch.rand(3, 2, 3, 32, 32)}
+    assert policy.predict_action_chunk(history).shape == (3, policy.config.n_action_steps, 2)
+    assert policy.predict_action_chunk(_frame(3)).shape == (3, policy.config.n_action_steps, 2)
+
+
+def test_same_noise_same_actions_and_codebook_noise_by_default():
+    policy = _policy().eval()
+    with torch.no_grad():
+        for p in policy.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    history = {STATE: torch.randn(2, 2, 4), CAM: torch.rand(2, 2, 3, 32, 32)}
+    noise = torch.randn(2, 16, 2)
+    torch.testing.assert_close(policy.predict_action_chunk(history, noise=noise),
+                               policy.predict_action_chunk(history, noise=noise))
+    torch.manual_seed(5)
+    a = policy.predict_action_chunk(history)
+    torch.manual_seed(5)
+    torch.testing.assert_close(policy.predict_action_chunk(history), a)
+
+
+def test_missing_feature_is_named():
+    policy = _policy().eval()
+    with pytest.raises(KeyError, match="observation.images.cam"):
+        policy.select_action({STATE: torch.randn(1, 4)})
+
+
+def test_wrong_image_shape_is_named():
+    policy = _policy().eval()
+    with pytest.raises(ValueError, match=r"observation.images.cam: expected one frame per batch item, shape \(B, 3, 32, 32\), got \(1, 3, 16, 16\)"):
+        policy.select_action({STATE: torch.randn(1, 4), CAM: torch.rand(1, 3, 16, 16)})
+
+
+def test_nan_observation_is_rejected():
+    policy = _policy().eval()
+    frame = _frame()
+    frame[STATE][0, 1] = float("nan")
+    with pytest.raises(ValueError, match="observation.state: observation contains NaN or inf"):
+        policy.select_action(frame)
+
+
+def test_forward_returns_both_losses_and_aga_metrics_as_floats():
+    policy = _policy().train()
+    batch = _train_batch(policy)
+    for step in range(3):
+        loss, info = policy(batch)
+        loss.backward()
+        assert all(isinstance(v, float) and math.isfinite(v) for v in info.values()), info
+        assert {"loss_fm", "loss_mc", "alpha1", "alpha2", "aga_c", "grad_cos", "grad_norm_fm", "grad_norm_mc"} <= set(info)
+        assert loss.item() == pytest.approx(info["loss_fm"] + info["loss_mc"], rel=1e-5)
+    assert int(policy.training_step) == 3 and int(policy.aga.step) == 3
+
+
+def test_forward_under_no_grad_does_not_touch_training_state():
+    policy = _policy().train()
+    with torch.no_grad():
+        loss, info = policy(_train_batch(policy))
+    assert "alpha1" not in info and math.isfinite(loss.item())
+    assert int(policy.training_step) == 0 and int(policy.aga.step) == 0
+
+
+def test_without_aga_the_losses_are_summed():
+    policy = _policy(use_aga=False, consistency_schedule="2").train()
+    assert policy.aga is None
+    loss, info = policy(_train_batch(policy))
+    assert "alpha1" not in info and info["consistency_steps"] == 2.0
+    assert loss.item() == pytest.approx(info["loss_fm"] + info["loss_mc"], rel=1e-6)
+
+
+def test_consistency_schedule_follows_the_training_step():
+    policy = _policy(consistency_schedule="4-8-2", consistency_schedule_steps=3, use_aga=False).train()
+    batch = _train_batch(policy)
+    seen = [policy(batch)[1]["consistency_steps"] for _ in range(4)]
+    assert seen == [4.0, 8.0, 2.0, 2.0]
+
+
+def test_state_only_policy_and_padding_mask():
+    policy = _policy(with_image=False, do_mask_loss_for_padding=True).train()
+    batch = _train_batch(policy)
+    batch["action_is_pad"][:, -4:] = True
+    loss, _ = policy(batch)
+    loss.backward()
+    del batch["action_is_pad"]
+    with pytest.raises(KeyError, match="action_is_pad"):
+        policy(batch)
+
+
+def test_training_batch_of_one_is_rejected():
+    policy = _policy().train()
+    with pytest.raises(ValueError, match="at least 2 samples"):
+        policy(_train_batch(policy, batch_size=1))
+
+
+def test_ema_targets_follow_the_online_network():
+    policy = _policy(use_ema_targets=True, ema_decay=0.5)
+    ema, online = policy.model.ema_velocity, policy.model.velocity
+    assert all(not p.requires_grad for p in ema.parameters())
+    assert not any(p is q for p in policy.get_optim_params() for q in ema.parameters())
+    with torch.no_grad():
+        online.output_proj.weight.fill_(1.0)
+    policy.update()
+    torch.testing.assert_close(ema.output_proj.weight, torch.full_like(ema.output_proj.weight, 0.5))
+    assert "model.ema_velocity.output_proj.weight" in policy.state_dict()
