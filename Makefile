@@ -1,0 +1,33 @@
+# `make test` sets up its own environment (Python >= 3.12 in .venv) on a fresh machine, then runs the suite.
+
+VENV ?= .venv
+PY := $(VENV)/bin/python
+EXTRAS ?= test
+
+# A Python >= 3.12: $PYTHON if set, else 3.12 (the tested version) from PATH or pyenv, else anything newer.
+define find_python
+pyenvs="$$(pyenv root 2>/dev/null || echo $$HOME/.pyenv)/versions"; \
+for c in "$${PYTHON:-}" python3.12 $$(ls -d $$pyenvs/3.12*/bin/python3 2>/dev/null | sort -rV) \
+    python3.13 $$(ls -d $$pyenvs/3.1[3-9]*/bin/python3 2>/dev/null | sort -rV) python3; do \
+  [ -n "$$c" ] || continue; \
+  if command -v "$$c" >/dev/null 2>&1 && "$$c" -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null; then \
+    echo "$$c"; exit 0; fi; \
+done; echo "No Python >= 3.12 found: install one (LeRobot 0.6 needs it) or set PYTHON=/path/to/python3.12" >&2; exit 1
+endef
+
+.PHONY: test env clean
+
+$(VENV)/.installed-$(EXTRAS): pyproject.toml
+	@set -e; py=$$($(find_python)); echo "Using $$py ($$($$py --version))"; \
+	[ -x $(PY) ] || $$py -m venv $(VENV); \
+	$(PY) -m pip install --quiet --upgrade pip; \
+	$(PY) -m pip install --progress-bar off -e ".[$(EXTRAS)]"; \
+	touch $@
+
+env: $(VENV)/.installed-$(EXTRAS)
+
+test: env
+	HF_HUB_OFFLINE=1 $(PY) -m pytest -q
+
+clean:
+	rm -rf $(VENV) .pytest_cache
