@@ -28,6 +28,9 @@ from tqdm import tqdm
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot_policy_msci import MsciConfig, MsciPolicy
 
+sys.path.insert(0, str(Path(__file__).parent))
+from plotting import bar_chart  # noqa: E402
+
 RESULTS = Path(__file__).parent / "results"
 TARGET_RATIO = 2.5
 
@@ -83,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--image", action="store_true", help="add a 96x96 camera (ResNet-18 encoder)")
-    parser.add_argument("--out", type=Path, default=None, help="results file (markdown); JSON is written beside it")
+    parser.add_argument("--out", type=Path, default=None, help="results file (markdown); JSON and PNG beside it")
     args = parser.parse_args(argv)
 
     size = {}  # the default msci network
@@ -133,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
     out.with_suffix(".json").write_text(json.dumps({"command": command, "raw_step_seconds": raw}, indent=1))
+    bar_chart({m: med for m, med, _, _ in rows}, None, "median training step (ms)",
+              f"msci training step, batch {args.batch_size}, CPU", out.with_suffix(".png"))
     print("\n".join(lines))
     return 0
 

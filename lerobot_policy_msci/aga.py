@@ -32,6 +32,10 @@ from torch import Tensor, nn
 # loss depends, always dominates the composite direction (Appendix B).
 C_MIN = 0.01
 C_MAX = 1.0
+# Bound on γ(v2/v1 − 1) in the exponent. A loss that rises from near zero (L_MC starts at exactly 0
+# with a zero-initialised output layer) gives huge rates; past this bound c saturates at its clamp
+# anyway, so the bound changes no result and keeps exp() finite.
+MAX_EXPONENT = 20.0
 
 GRADIENT_MODES = ("surrogate", "reweighted_loss")
 
@@ -82,7 +86,8 @@ def update_c(c: float, loss_fm: float, loss_mc: float, last_loss_fm: float, last
     """
     rate_fm = loss_fm / last_loss_fm
     rate_mc = loss_mc / last_loss_mc
-    c_new = c * math.exp(gamma * (rate_mc / rate_fm - 1.0))
+    exponent = min(max(gamma * (rate_mc / rate_fm - 1.0), -MAX_EXPONENT), MAX_EXPONENT)
+    c_new = c * math.exp(exponent)
     return min(max(beta * c + (1.0 - beta) * c_new, C_MIN), C_MAX)
 
 

@@ -5,13 +5,14 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1] / "examples"))
 # Nothing in the suite may reach the hub.
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 
 @pytest.fixture(scope="session")
 def state_image_dataset(tmp_path_factory):
-    from fake_datasets import make_state_image_dataset
+    from make_toy_dataset import make_state_image_dataset
 
     root = tmp_path_factory.mktemp("datasets") / "state_image"
     return make_state_image_dataset(root)

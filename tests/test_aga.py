@@ -93,6 +93,13 @@ def test_update_c_follows_descent_rates_and_stays_in_range():
     assert update_c(0.5, 0.5, 0.8, 1.0, 1.0, gamma=0.3, beta=0.9) == pytest.approx(expected)
 
 
+def test_update_c_survives_extreme_descent_rates():
+    # L_MC rising from 1e-16 to 1e-3 while L_FM falls: c saturates instead of overflowing.
+    assert update_c(0.5, 0.9, 1e-3, 1.0, 1e-16, gamma=0.5, beta=0.9) == C_MAX
+    assert update_c(0.5, 0.9, 1e-16, 1.0, 1e-3, gamma=0.5, beta=0.9) == pytest.approx(0.9 * 0.5 + 0.1 * 0.5 * math.exp(-0.5))
+    assert update_c(0.5, 1e-30, 1.0, 1.0, 1.0, gamma=0.5, beta=0.0) == C_MAX
+
+
 def test_decide_branches_and_state():
     aga = AdaptiveGradientAllocation(c_init=1.0, gamma=0.5, beta=0.9, n_start=2)
     first = aga.decide(1.0, 0.5, 4.0, 1.0, -1.0)

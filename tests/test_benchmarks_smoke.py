@@ -19,9 +19,24 @@ def test_aga_step_cost_smoke_writes_a_table(tmp_path):
     assert "smoke run: not a measurement" in text
     raw = json.loads(out.with_suffix(".json").read_text())["raw_step_seconds"]
     assert set(raw) == set(aga_step_cost.METHODS) and all(len(v) == 2 for v in raw.values())
+    assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_example_aga_loop_runs():
     import runpy
 
     runpy.run_path(str(Path(__file__).parents[1] / "examples" / "aga_any_training_loop.py"))
+
+
+def test_toy_bimodal_smoke_writes_table_json_and_plot(tmp_path):
+    import toy_bimodal
+
+    out = tmp_path / "toy.md"
+    assert toy_bimodal.main(["--smoke", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "| method | hit rate, 1 NFE | hit rate, 2 NFE | hit rate, 10 NFE | train s / seed |" in text
+    for method in toy_bimodal.METHODS:
+        assert f"| {method} |" in text
+    runs = json.loads(out.with_suffix(".json").read_text())["runs"]
+    assert set(runs) == set(toy_bimodal.METHODS)
+    assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -1,7 +1,15 @@
-"""Small LeRobotDatasets that the tests write themselves (nothing is downloaded)."""
+"""Write a small LeRobotDataset offline, to try msci without downloading anything.
+
+    python examples/make_toy_dataset.py outputs/toy_dataset
+    lerobot-train --policy.type=msci --dataset.repo_id=local/msci_toy --dataset.root=outputs/toy_dataset \
+        --policy.push_to_hub=false --steps=2000 --batch_size=32 --output_dir=outputs/train/msci_toy
+
+The test suite uses the same function for its datasets.
+"""
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +19,7 @@ ACTION_DIM = 2
 IMAGE_SHAPE = (32, 32, 3)  # (H, W, C) as LeRobot stores images
 
 
-def make_state_image_dataset(root: Path, repo_id: str = "local/msci_test", episodes: int = 4, frames: int = 30,
+def make_state_image_dataset(root: Path, repo_id: str = "local/msci_toy", episodes: int = 4, frames: int = 30,
                              fps: int = 10, with_image: bool = True, seed: int = 0):
     """A dataset with 'observation.state', optionally one camera, and 'action'.
 
@@ -44,3 +52,14 @@ def make_state_image_dataset(root: Path, repo_id: str = "local/msci_test", episo
         dataset.save_episode()
     dataset.finalize()
     return dataset
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description="Write a toy LeRobotDataset (a state, one camera, an action).")
+    parser.add_argument("root", type=Path, help="folder to create (must not exist)")
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--frames", type=int, default=50)
+    args = parser.parse_args()
+    made = make_state_image_dataset(args.root, episodes=args.episodes, frames=args.frames)
+    print(f"wrote {made.meta.total_episodes} episodes, {made.meta.total_frames} frames to {args.root} "
+          f"(repo_id {made.repo_id})")

@@ -1,0 +1,51 @@
+"""PNG plots for the benchmark results, written beside their markdown tables."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def bar_chart(values: Mapping[str, float], errors: Mapping[str, float] | None, ylabel: str, title: str,
+              path: Path) -> None:
+    plt = _pyplot()
+    names = list(values)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.bar(range(len(names)), [values[n] for n in names],
+           yerr=[errors[n] for n in names] if errors else None, capsize=4)
+    ax.set_xticks(range(len(names)), names, rotation=15, ha="right")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def line_chart(xs: Sequence[float], series: Mapping[str, tuple[Sequence[float], Sequence[float]]], xlabel: str,
+               ylabel: str, title: str, path: Path, log_x: bool = False, ylim: tuple[float, float] | None = None) -> None:
+    """``series`` maps a label to (means, stds) over ``xs``."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, (means, stds) in series.items():
+        ax.errorbar(xs, means, yerr=stds, marker="o", capsize=3, label=label)
+    if log_x:
+        ax.set_xscale("log")
+        ax.set_xticks(list(xs), [str(x) for x in xs])
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if ylim:
+        ax.set_ylim(*ylim)
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

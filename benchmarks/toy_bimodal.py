@@ -1,0 +1,140 @@
+"""One-step quality on a toy bimodal task: msci against its own ablations.
+
+Every action chunk is +0.8 or −0.8 (a coin flip, independent of the observation), so a policy that
+averages the two modes fails. A sample counts as a hit when every action of the chunk is within 0.2
+of a mode. Plain flow matching sampled in one step lands between the modes; the shortcut models
+should not. This isolates the generative part of the method from any environment.
+
+    python benchmarks/toy_bimodal.py             # 3 seeds x 2000 steps, writes benchmarks/results/
+    python benchmarks/toy_bimodal.py --smoke     # seconds; what the test suite runs
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot_policy_msci import MsciConfig, MsciPolicy
+
+sys.path.insert(0, str(Path(__file__).parent))
+from plotting import line_chart  # noqa: E402
+
+RESULTS = Path(__file__).parent / "results"
+MODE = 0.8
+TOLERANCE = 0.2
+NFES = (1, 2, 10)
+
+# Name -> MsciConfig overrides: the method and its ablations.
+METHODS = {
+    "msci (AGA, k 4-8-2)": {},
+    "msci without AGA (k 4-8-2)": {"use_aga": False},
+    "shortcut (k 2, no AGA)": {"use_aga": False, "consistency_schedule": "2"},
+}
+
+
+def make_policy(steps: int, overrides: dict) -> MsciPolicy:
+    cfg = MsciConfig(
+        device="cpu", n_obs_steps=1, horizon=4, n_action_steps=4, drop_n_last_frames=0,
+        input_features={"observation.state": PolicyFeature(FeatureType.STATE, (2,))},
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (1,))},
+        hidden_dim=32, num_heads=2, num_encoder_layers=1, obs_token_dim=32, fusion_num_layers=1,
+        fusion_num_heads=2, codebook_size=256, aga_n_start=min(500, steps // 4),
+        consistency_schedule_steps=steps, **overrides,
+    )
+    return MsciPolicy(cfg)
+
+
+def toy_batch(batch_size: int) -> dict:
+    sign = torch.randint(0, 2, (batch_size, 1, 1)).float() * 2 - 1
+    actions = (MODE * sign).expand(batch_size, 4, 1) + 0.02 * torch.randn(batch_size, 4, 1)
+    return {"observation.state": torch.randn(batch_size, 1, 2), "action": actions}
+
+
+def train_and_score(overrides: dict, seed: int, steps: int, batch_size: int, n_samples: int) -> dict:
+    torch.manual_seed(seed)
+    policy = make_policy(steps, overrides).train()
+    optimizer = torch.optim.AdamW(policy.get_optim_params(), lr=1e-3)
+    start = time.perf_counter()
+    for _ in range(steps):
+        loss, _ = policy.forward(toy_batch(batch_size))
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), 10.0)
+        optimizer.step()
+        optimizer.zero_grad()
+    train_s = time.perf_counter() - start
+    policy.eval()
+    scores = {}
+    for nfe in NFES:
+        policy.config.num_inference_steps = nfe
+        actions = policy.predict_action_chunk({"observation.state": torch.randn(n_samples, 1, 2)})
+        hit = ((actions.abs() - MODE).abs() < TOLERANCE).all(dim=(1, 2)).float().mean().item()
+        positive = (actions.mean(dim=(1, 2)) > 0).float().mean().item()
+        scores[nfe] = {"hit_rate": hit, "positive_fraction": positive}
+    return {"train_s": train_s, "scores": scores}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--smoke", action="store_true", help="a tiny run that finishes in seconds")
+    parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--samples", type=int, default=500)
+    parser.add_argument("--out", type=Path, default=None, help="results file (markdown); JSON and PNG beside it")
+    args = parser.parse_args(argv)
+    if args.smoke:
+        args.steps, args.seeds, args.batch_size, args.samples = 4, 1, 8, 16
+    out = args.out or RESULTS / ("toy_bimodal" + ("_smoke" if args.smoke else "") + ".md")
+
+    raw = {}
+    jobs = [(m, s) for m in METHODS for s in range(args.seeds)]
+    for method, seed in tqdm(jobs, desc="train + score"):
+        raw.setdefault(method, []).append(
+            train_and_score(METHODS[method], seed, args.steps, args.batch_size, args.samples))
+
+    def mean_std(values):
+        return statistics.mean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+
+    summary = {m: {n: mean_std([r["scores"][n]["hit_rate"] for r in runs]) for n in NFES} for m, runs in raw.items()}
+    command = "python benchmarks/toy_bimodal.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    header = "| method | " + " | ".join(f"hit rate, {n} NFE" for n in NFES) + " | train s / seed |"
+    lines = [
+        f"# Toy bimodal chunks: one-step quality{' (smoke run: not a measurement)' if args.smoke else ''}",
+        "",
+        f"- date: {datetime.now(timezone.utc).isoformat(timespec='seconds')}",
+        f"- machine: {platform.platform()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}, CPU only",
+        f"- command: `{command.strip()}`",
+        f"- budget: {args.steps} AdamW steps (lr 1e-3, batch {args.batch_size}) per seed, {args.seeds} seeds, "
+        f"{args.samples} samples scored per NFE; a tiny UDiT1d (hidden 32), state-only observation",
+        f"- task: every chunk is all +{MODE} or all -{MODE}; a hit is a chunk within {TOLERANCE} of a mode",
+        "",
+        header,
+        "|---|" + "---|" * (len(NFES) + 1),
+        *[f"| {m} | " + " | ".join(f"{by[n][0]:.3f} ± {by[n][1]:.3f}" for n in NFES)
+          + f" | {statistics.mean(r['train_s'] for r in raw[m]):.0f} |" for m, by in summary.items()],
+        "",
+        "Mean ± std over seeds. Per-seed numbers, including the fraction of positive chunks (0.5 = both modes",
+        "kept), are in the JSON file beside this one; the plot is the PNG beside it.",
+    ]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n")
+    out.with_suffix(".json").write_text(json.dumps({"command": command, "runs": raw}, indent=1))
+    line_chart(NFES, {m: ([by[n][0] for n in NFES], [by[n][1] for n in NFES]) for m, by in summary.items()},
+               "NFE (sampling steps)", f"hit rate (all actions within {TOLERANCE} of a mode)",
+               "Toy bimodal chunks: one-step quality", out.with_suffix(".png"), log_x=True, ylim=(0, 1))
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
