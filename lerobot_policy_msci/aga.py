@@ -93,7 +93,13 @@ def update_c(c: float, loss_fm: float, loss_mc: float, last_loss_fm: float, last
 
 @dataclass
 class AgaDecision:
-    """The outcome of one AGA step: the loss weights and what led to them."""
+    """The outcome of one AGA step.
+
+    ``weight_fm`` and ``weight_mc`` multiply the raw gradients g1 and g2. They equal α1 and α2 except
+    during PCGrad, where Algorithm 2 applies α1 = α2 = 0.5 to the projected gradients; the raw-gradient
+    coefficients are then large when one gradient is nearly zero, so ``alpha`` keeps the paper's 0.5 / 0.5
+    for logging.
+    """
 
     weight_fm: float
     weight_mc: float
@@ -101,6 +107,10 @@ class AgaDecision:
     cos: float
     norm_fm: float
     norm_mc: float
+
+    @property
+    def alpha(self) -> tuple[float, float]:
+        return (0.5, 0.5) if self.branch == "pcgrad" else (self.weight_fm, self.weight_mc)
 
 
 class AdaptiveGradientAllocation(nn.Module):
@@ -193,8 +203,8 @@ class AdaptiveGradientAllocation(nn.Module):
             weighted = sum((p * g).sum() for p, g in zip(params, combined, strict=True))
         loss = weighted - weighted.detach() + loss_sum
         stats = {
-            "alpha1": decision.weight_fm,
-            "alpha2": decision.weight_mc,
+            "alpha1": decision.alpha[0],
+            "alpha2": decision.alpha[1],
             "aga_c": float(self.c),
             "grad_cos": decision.cos,
             "grad_norm_fm": decision.norm_fm,

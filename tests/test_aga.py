@@ -162,8 +162,14 @@ def test_backward_reproduces_the_aga_direction(mode, n_start):
     aga = AdaptiveGradientAllocation(c_init=0.9, n_start=n_start, gradient_mode=mode)
     loss, stats = aga(l1, l2, params)
     loss.backward()
+    if n_start > 0:
+        # PCGrad: α1 = α2 = 0.5 on the projected gradients.
+        assert (stats["alpha1"], stats["alpha2"]) == (0.5, 0.5) and stats["aga_pcgrad"] == 1.0
+        w1, w2 = pcgrad_weights(*gradient_products(g1, g2))
+    else:
+        w1, w2 = stats["alpha1"], stats["alpha2"]
     for p, a, b in zip(params, g1, g2, strict=True):
-        torch.testing.assert_close(p.grad, stats["alpha1"] * a + stats["alpha2"] * b, atol=1e-6, rtol=1e-5)
+        torch.testing.assert_close(p.grad, w1 * a + w2 * b, atol=1e-6, rtol=1e-5)
     # The logged value is L_FM + L_MC in both modes.
     assert loss.item() == pytest.approx(l1.item() + l2.item(), rel=1e-5)
     assert set(stats) >= {"alpha1", "alpha2", "aga_c", "grad_cos", "grad_norm_fm", "grad_norm_mc"}
