@@ -26,6 +26,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import torch
+import torch.distributed as dist
 from torch import Tensor, nn
 
 # The paper restricts c to [0.01, 1] so that the flow-matching loss, on which the consistency
@@ -188,8 +189,11 @@ class AdaptiveGradientAllocation(nn.Module):
         keep_graph = self.gradient_mode == "reweighted_loss"
         g1 = _grads(loss_fm, params, retain_graph=True)
         g2 = _grads(loss_mc, params, retain_graph=keep_graph)
+        # Under data parallelism each process sees part of the batch; AGA must act on the gradients of
+        # the whole batch, as DDP's averaged backward does, or α would differ between processes.
+        g1, g2, losses = average_across_processes(g1, g2, torch.stack([loss_fm.detach(), loss_mc.detach()]))
         g1_sq, g2_sq, g1_dot_g2 = gradient_products(g1, g2)
-        decision = self.decide(loss_fm.item(), loss_mc.item(), g1_sq, g2_sq, g1_dot_g2)
+        decision = self.decide(losses[0].item(), losses[1].item(), g1_sq, g2_sq, g1_dot_g2)
 
         # The loss's value is L_FM + L_MC in both modes, so that the logged loss curve means the same
         # thing whatever the weights; only its gradient carries the AGA direction.
@@ -213,6 +217,29 @@ class AdaptiveGradientAllocation(nn.Module):
             "aga_fallback": float(decision.branch in ("fallback", "skipped")),
         }
         return loss, stats
+
+
+def process_group_size() -> int:
+    """Processes in the running ``torch.distributed`` group; 1 without one."""
+    return dist.get_world_size() if dist.is_available() and dist.is_initialized() else 1
+
+
+def average_across_processes(g1: list[Tensor], g2: list[Tensor], losses: Tensor
+                             ) -> tuple[list[Tensor], list[Tensor], Tensor]:
+    """Average both gradients and the losses over the processes of ``torch.distributed`` (one all-reduce
+    of a flat buffer); the identity when no process group is running."""
+    if process_group_size() == 1:
+        return g1, g2, losses
+    tensors = [*g1, *g2, losses]
+    flat = torch.cat([t.reshape(-1).float() for t in tensors])
+    dist.all_reduce(flat, op=dist.ReduceOp.SUM)
+    flat /= dist.get_world_size()
+    out, offset = [], 0
+    for t in tensors:
+        out.append(flat[offset:offset + t.numel()].view_as(t).to(t.dtype))
+        offset += t.numel()
+    n = len(g1)
+    return out[:n], out[n:2 * n], out[-1]
 
 
 def _grads(loss: Tensor, params: Sequence[nn.Parameter], retain_graph: bool) -> list[Tensor]:

@@ -82,6 +82,9 @@ class MsciConfig(PreTrainedConfig):
         num_inference_steps: Euler steps at inference, each conditioned on d = 1/N. 1 is one-step (1 NFE).
 
         do_mask_loss_for_padding: Leave copy-padded actions past the episode end out of the losses.
+        on_nonfinite_batch: What a training batch with NaN or inf (or non-finite losses) does: "raise" stops
+            training with the feature named; "skip" returns a zero loss and leaves the AGA state and step
+            counter untouched (LeRobot still steps the optimizer, so AdamW's momentum moves the weights).
     """
 
     # Inputs / output structure.
@@ -140,6 +143,7 @@ class MsciConfig(PreTrainedConfig):
 
     # Loss.
     do_mask_loss_for_padding: bool = False
+    on_nonfinite_batch: str = "raise"
 
     # Training presets: AdamW at the paper's learning rate, cosine with warm-up.
     optimizer_lr: float = 1e-4
@@ -204,6 +208,8 @@ class MsciConfig(PreTrainedConfig):
 
         _require(self.codebook_size >= 0, "codebook_size", ">= 0 (0 disables the codebook)", self.codebook_size)
         _require(self.num_inference_steps >= 1, "num_inference_steps", ">= 1", self.num_inference_steps)
+        _require(self.on_nonfinite_batch in ("raise", "skip"), "on_nonfinite_batch", 'one of ["raise", "skip"]',
+                 self.on_nonfinite_batch)
 
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(

@@ -12,15 +12,19 @@ import json
 from collections import deque
 
 import torch
+import torch.distributed as dist
 import torch.nn.functional as F  # noqa: N812
 from huggingface_hub import ModelCard
+from safetensors import SafetensorError
+from safetensors.torch import load_file as load_safetensors_file
 from torch import Tensor, nn
 
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import populate_queues
-from lerobot.utils.constants import ACTION
+from lerobot.utils.device_utils import resolve_safetensors_device
+from lerobot.utils.constants import ACTION, OBS_PREFIX
 
-from .aga import AdaptiveGradientAllocation
+from .aga import AdaptiveGradientAllocation, process_group_size
 from .codebook import GaussianCodebook
 from .configuration_msci import MsciConfig
 from .encoders import ObservationEncoder
@@ -39,6 +43,11 @@ class MsciPolicy(PreTrainedPolicy):
     def __init__(self, config: MsciConfig, dataset_stats=None, dataset_meta=None, **kwargs):
         """``dataset_stats`` and ``dataset_meta`` are passed by ``make_policy``; normalization happens in
         the processor pipeline, so they are not needed here."""
+        if not isinstance(config, MsciConfig):
+            raise TypeError(
+                f"MsciPolicy needs an MsciConfig (policy type 'msci'), got {type(config).__name__} "
+                f"(policy type {getattr(config, 'type', '?')!r}): this checkpoint belongs to another policy type"
+            )
         super().__init__(config)
         config.validate_features()
         self.config = config
@@ -53,6 +62,28 @@ class MsciPolicy(PreTrainedPolicy):
         self.register_buffer("training_step", torch.tensor(0, dtype=torch.int64))
         self._queues: dict[str, deque] = {}
         self.reset()
+
+    @classmethod
+    def _load_as_safetensor(cls, model: "MsciPolicy", model_file: str, map_location: str, strict: bool) -> "MsciPolicy":
+        """Load weights strictly: a checkpoint that lacks a tensor or has extra ones is refused, because
+        LeRobot's default (strict=False) would leave those weights at their random initial values."""
+        try:
+            state = load_safetensors_file(model_file, device=resolve_safetensors_device(map_location))
+        except (SafetensorError, OSError) as error:
+            raise ValueError(f"{model_file} is not a readable safetensors file (truncated or corrupted?): {error}") from error
+        expected = model.state_dict()
+        missing = sorted(set(expected) - set(state))
+        unexpected = sorted(set(state) - set(expected))
+        if missing or unexpected:
+            raise ValueError(f"{model_file} does not match this msci configuration: missing tensors {missing[:10]}"
+                             f"{' ...' if len(missing) > 10 else ''}, unexpected tensors {unexpected[:10]}"
+                             f"{' ...' if len(unexpected) > 10 else ''}")
+        wrong = [(k, tuple(state[k].shape), tuple(v.shape)) for k, v in expected.items() if state[k].shape != v.shape]
+        if wrong:
+            key, got, want = wrong[0]
+            raise ValueError(f"{model_file}: tensor {key} has shape {got}, the configuration expects {want}")
+        model.load_state_dict(state, strict=True)
+        return model
 
     @property
     def observation_keys(self) -> list[str]:
@@ -80,7 +111,7 @@ class MsciPolicy(PreTrainedPolicy):
             self._observe(batch)
             observations = self._history()
         else:
-            observations = self._stacked_observations(batch)
+            observations = self._stacked_observations(batch, allow_extra=False)
         return self._chunk(observations, noise)
 
     @torch.no_grad()
@@ -98,12 +129,12 @@ class MsciPolicy(PreTrainedPolicy):
         return actions[:, start:start + self.config.n_action_steps]
 
     def _is_single_frame(self, batch: dict[str, Tensor]) -> bool:
-        self._check_keys(batch)
+        self._check_keys(batch, allow_extra=False)
         key = self.observation_keys[0]
         return batch[key].dim() == len(self._feature_shape(key)) + 1
 
     def _observe(self, batch: dict[str, Tensor]) -> None:
-        self._check_keys(batch)
+        self._check_keys(batch, allow_extra=False)
         frames = {}
         for key in self.observation_keys:
             x = batch[key]
@@ -119,9 +150,13 @@ class MsciPolicy(PreTrainedPolicy):
     def _history(self) -> dict[str, Tensor]:
         return {key: torch.stack(list(self._queues[key]), dim=1) for key in self.observation_keys}
 
-    def _stacked_observations(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
-        """Observations of shape (B, n_obs_steps, ...); with n_obs_steps = 1, (B, ...) is accepted too."""
-        self._check_keys(batch)
+    def _stacked_observations(self, batch: dict[str, Tensor], allow_extra: bool) -> dict[str, Tensor]:
+        """Observations of shape (B, n_obs_steps, ...); with n_obs_steps = 1, (B, ...) is accepted too.
+
+        Training batches carry every feature of the dataset, and ``input_features`` may be a deliberate
+        subset of them, so extra features are allowed there; at inference they mean a mismatch.
+        """
+        self._check_keys(batch, allow_extra)
         observations = {}
         for key in self.observation_keys:
             x = batch[key]
@@ -137,17 +172,22 @@ class MsciPolicy(PreTrainedPolicy):
     def _feature_shape(self, key: str) -> tuple[int, ...]:
         return tuple(self.config.input_features[key].shape)
 
-    def _check_keys(self, batch: dict[str, Tensor]) -> None:
+    def _check_keys(self, batch: dict[str, Tensor], allow_extra: bool = True) -> None:
+        present = sorted(k for k in batch if isinstance(k, str) and k.startswith(OBS_PREFIX))
         missing = [key for key in self.observation_keys if key not in batch]
-        if missing:
-            raise KeyError(f"msci: observation features {missing} are missing from the batch; "
-                           f"expected {self.observation_keys}, got {sorted(k for k in batch if isinstance(k, str))}")
+        extra = [key for key in present if key not in self.observation_keys]
+        if missing or (extra and not allow_extra):
+            raise KeyError(
+                f"msci: observation features do not match the policy's: missing {missing}, extra {extra}; "
+                f"expected {self.observation_keys}, got {present}. Rename features with --rename_map, or train "
+                "a policy on the features this robot or env provides."
+            )
 
     # ----------------------------------------------------------------------------- training
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         """Training loss: L_FM and L_MC, combined by AGA (or summed when ``use_aga`` is False)."""
-        observations = self._stacked_observations(batch)
+        observations = self._stacked_observations(batch, allow_extra=True)
         if ACTION not in batch:
             raise KeyError("msci: the training batch has no 'action'")
         actions = batch[ACTION]
@@ -158,11 +198,19 @@ class MsciPolicy(PreTrainedPolicy):
         action_is_pad = batch.get(ACTION_IS_PAD) if self.config.do_mask_loss_for_padding else None
         if self.config.do_mask_loss_for_padding and action_is_pad is None:
             raise KeyError("msci: do_mask_loss_for_padding=True needs 'action_is_pad' in the batch")
+        nonfinite = [key for key, x in {**observations, ACTION: actions}.items() if not torch.isfinite(x).all()]
+        # Every process must take the same path, or the others would wait forever in AGA's all-reduce.
+        if _on_any_process(bool(nonfinite), actions.device):
+            return self._nonfinite_batch(f"features {nonfinite} of the training batch contain NaN or inf"
+                                         if nonfinite else "another process's training batch contains NaN or inf")
 
         training = torch.is_grad_enabled() and self.training
         step_count = consistency_step_count(self.config.consistency_schedule, int(self.training_step),
                                             self.config.consistency_schedule_steps)
         loss_fm, loss_mc = self.model.compute_losses(observations, actions, step_count, action_is_pad)
+        if _on_any_process(not bool(torch.isfinite(loss_fm) and torch.isfinite(loss_mc)), actions.device):
+            return self._nonfinite_batch(f"the losses are not finite on at least one process "
+                                         f"(here L_FM={loss_fm.item()}, L_MC={loss_mc.item()})")
         info = {"loss_fm": loss_fm.item(), "loss_mc": loss_mc.item(), "consistency_steps": float(step_count)}
         if self.aga is not None and training:
             loss, aga_stats = self.aga(loss_fm, loss_mc, self.get_optim_params())
@@ -172,6 +220,16 @@ class MsciPolicy(PreTrainedPolicy):
         if training:
             self.training_step += 1
         return loss, info
+
+    def _nonfinite_batch(self, problem: str) -> tuple[Tensor, dict]:
+        """Raise, or with ``on_nonfinite_batch="skip"`` return a zero loss that leaves every training state
+        (AGA, step counter) untouched."""
+        if self.config.on_nonfinite_batch == "raise":
+            raise ValueError(f"msci: {problem}. Set --policy.on_nonfinite_batch=skip to skip such batches.")
+        params = self.get_optim_params()
+        # Zero gradients for every parameter; LeRobot's loop still calls optimizer.step().
+        zero = sum((p * 0.0).sum() for p in params)
+        return zero, {"skipped_nonfinite_batch": 1.0}
 
     def update(self) -> None:
         """Called by lerobot-train after each optimizer step: advance the EMA target network."""
@@ -277,6 +335,15 @@ class MsciModel(nn.Module):
             _masked_mse(pred_mc[j], targets[j], None if valid is None else valid[:n_consistency]) for j in range(n_levels)
         )
         return loss_fm, loss_mc
+
+
+def _on_any_process(flag: bool, device: torch.device) -> bool:
+    """``flag`` OR-ed over the processes of ``torch.distributed`` (itself without a process group)."""
+    if process_group_size() == 1:
+        return flag
+    value = torch.tensor(float(flag), device=device)
+    dist.all_reduce(value, op=dist.ReduceOp.MAX)
+    return bool(value.item())
 
 
 def _masked_mse(pred: Tensor, target: Tensor, valid: Tensor | None) -> Tensor:
