@@ -1,0 +1,90 @@
+"""Multi-process training (torch.distributed, gloo on CPU) and mixed precision."""
+
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from test_policy import _policy, _train_batch
+from test_train_cli import AGA_METRICS, SMALL
+
+BIN = Path(sys.executable).parent
+HERE = Path(__file__).parent
+
+
+def _torchrun(args, cwd, port, env=None):
+    cmd = [str(BIN / "torchrun"), "--nproc_per_node", "2", "--master_addr", "127.0.0.1", "--master_port", str(port), *args]
+    proc = subprocess.run(cmd, cwd=cwd, env=dict(os.environ, **(env or {})), capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-5000:]
+    return proc.stdout + proc.stderr
+
+
+def test_aga_under_ddp_matches_one_process_on_the_global_batch(tmp_path):
+    _torchrun([str(HERE / "distributed_aga_check.py"), str(tmp_path / "rank_RANK.json")], tmp_path, 29611)
+    ranks = [json.loads((tmp_path / f"rank_{r}.json").read_text()) for r in (0, 1)]
+    assert all(r["world"] == 2 for r in ranks)
+    for rank in ranks:
+        branches = set()
+        for step in rank["steps"]:
+            # DDP's synchronised gradient is the single-process gradient on the whole batch...
+            assert step["grad_error"] < 1e-6, step
+            # ...and α is the same on both processes and equal to the single-process α.
+            (a0, c0), (a1, c1) = step["alphas_all_ranks"]
+            assert a0 == a1 and c0 == c1, step
+            assert step["alpha1"] == pytest.approx(step["ref_alpha1"], abs=1e-6)
+            branches.add(step["branch_pcgrad"])
+        assert branches == {0.0, 1.0}  # both PCGrad and the closed form were exercised
+
+
+def test_lerobot_train_with_two_processes(state_image_dataset, tmp_path):
+    out = tmp_path / "run"
+    log = _torchrun([str(BIN / "lerobot-train"), f"--dataset.repo_id={state_image_dataset.repo_id}",
+                     f"--dataset.root={state_image_dataset.root}", "--policy.type=msci", "--policy.push_to_hub=false",
+                     "--policy.device=cpu", "--policy.aga_n_start=4", *SMALL, "--steps=8", "--batch_size=4",
+                     "--save_freq=8", "--log_freq=4", "--num_workers=0", "--wandb.enable=false", f"--output_dir={out}"],
+                    tmp_path, 29612, env={"HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(tmp_path / "home")})
+    assert "Effective batch size: 4 x 2 = 8" in log
+    for name in AGA_METRICS:
+        assert re.search(rf"\b{name}:-?[0-9]", log), name
+    weights = load_file(out / "checkpoints" / "000008" / "pretrained_model" / "model.safetensors")
+    assert int(weights["aga.step"]) == 8 and int(weights["training_step"]) == 8
+
+
+def test_bf16_autocast_keeps_aga_finite():
+    policy = _policy(aga_n_start=1).train()
+    optimizer = torch.optim.AdamW(policy.get_optim_params(), lr=1e-3)
+    batch = _train_batch(policy)
+    for _ in range(3):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            loss, info = policy(batch)
+        loss.backward()
+        assert all(p.grad is None or torch.isfinite(p.grad).all() for p in policy.parameters())
+        optimizer.step()
+        optimizer.zero_grad()
+        assert all(math.isfinite(v) for v in info.values()), info
+    assert info["aga_pcgrad"] == 0.0
+    assert all(torch.isfinite(v).all() for v in policy.aga.state_dict().values())
+
+
+def test_lerobot_train_with_amp(state_image_dataset, tmp_path):
+    exe = BIN / "lerobot-train"
+    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(tmp_path / "home"))
+    proc = subprocess.run([str(exe), f"--dataset.repo_id={state_image_dataset.repo_id}",
+                           f"--dataset.root={state_image_dataset.root}", "--policy.type=msci",
+                           "--policy.push_to_hub=false", "--policy.device=cpu", "--policy.use_amp=true",
+                           "--policy.aga_n_start=2", *SMALL, "--steps=6", "--batch_size=4", "--save_freq=6",
+                           "--log_freq=3", "--num_workers=0", "--wandb.enable=false", f"--output_dir={tmp_path / 'run'}"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0, log[-5000:]
+    assert "'use_amp': True" in log
+    for name in ("alpha1", "aga_c", "grad_norm_fm", "grad_norm_mc", "loss_fm", "loss_mc"):
+        values = [float(v) for v in re.findall(rf"\b{name}:(-?[0-9.e+-]+|nan|inf)", log)]
+        assert values and all(math.isfinite(v) for v in values), (name, values)
