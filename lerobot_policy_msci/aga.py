@@ -26,8 +26,9 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import torch
-import torch.distributed as dist
 from torch import Tensor, nn
+
+from .distributed import average_across_processes
 
 # The paper restricts c to [0.01, 1] so that the flow-matching loss, on which the consistency
 # loss depends, always dominates the composite direction (Appendix B).
@@ -217,29 +218,6 @@ class AdaptiveGradientAllocation(nn.Module):
             "aga_fallback": float(decision.branch in ("fallback", "skipped")),
         }
         return loss, stats
-
-
-def process_group_size() -> int:
-    """Processes in the running ``torch.distributed`` group; 1 without one."""
-    return dist.get_world_size() if dist.is_available() and dist.is_initialized() else 1
-
-
-def average_across_processes(g1: list[Tensor], g2: list[Tensor], losses: Tensor
-                             ) -> tuple[list[Tensor], list[Tensor], Tensor]:
-    """Average both gradients and the losses over the processes of ``torch.distributed`` (one all-reduce
-    of a flat buffer); the identity when no process group is running."""
-    if process_group_size() == 1:
-        return g1, g2, losses
-    tensors = [*g1, *g2, losses]
-    flat = torch.cat([t.reshape(-1).float() for t in tensors])
-    dist.all_reduce(flat, op=dist.ReduceOp.SUM)
-    flat /= dist.get_world_size()
-    out, offset = [], 0
-    for t in tensors:
-        out.append(flat[offset:offset + t.numel()].view_as(t).to(t.dtype))
-        offset += t.numel()
-    n = len(g1)
-    return out[:n], out[n:2 * n], out[-1]
 
 
 def _grads(loss: Tensor, params: Sequence[nn.Parameter], retain_graph: bool) -> list[Tensor]:

@@ -12,7 +12,6 @@ import json
 from collections import deque
 
 import torch
-import torch.distributed as dist
 import torch.nn.functional as F  # noqa: N812
 from huggingface_hub import ModelCard
 from safetensors import SafetensorError
@@ -24,7 +23,8 @@ from lerobot.policies.utils import populate_queues
 from lerobot.utils.device_utils import resolve_safetensors_device
 from lerobot.utils.constants import ACTION, OBS_PREFIX
 
-from .aga import AdaptiveGradientAllocation, process_group_size
+from .aga import AdaptiveGradientAllocation
+from .distributed import on_any_process, process_rank
 from .codebook import GaussianCodebook
 from .configuration_msci import MsciConfig
 from .encoders import ObservationEncoder
@@ -60,6 +60,11 @@ class MsciPolicy(PreTrainedPolicy):
         # Counts training forward passes; drives the consistency step-count schedule and is saved
         # with the weights so that a resumed run continues the schedule.
         self.register_buffer("training_step", torch.tensor(0, dtype=torch.int64))
+        # Training noise comes from a generator re-seeded at every step from this seed, the step and the
+        # process rank, not from the global RNG, whose use by LeRobot's data loading differs between an
+        # uninterrupted and a resumed run. Drawn from the global RNG (seeded by lerobot-train's --seed)
+        # and saved with the weights, so a resumed run draws exactly the noise it would have drawn.
+        self.register_buffer("noise_seed", torch.randint(0, 2**62, (), dtype=torch.int64))
         self._queues: dict[str, deque] = {}
         self.reset()
 
@@ -200,15 +205,16 @@ class MsciPolicy(PreTrainedPolicy):
             raise KeyError("msci: do_mask_loss_for_padding=True needs 'action_is_pad' in the batch")
         nonfinite = [key for key, x in {**observations, ACTION: actions}.items() if not torch.isfinite(x).all()]
         # Every process must take the same path, or the others would wait forever in AGA's all-reduce.
-        if _on_any_process(bool(nonfinite), actions.device):
+        if on_any_process(bool(nonfinite), actions.device):
             return self._nonfinite_batch(f"features {nonfinite} of the training batch contain NaN or inf"
                                          if nonfinite else "another process's training batch contains NaN or inf")
 
         training = torch.is_grad_enabled() and self.training
+        generator = self._training_generator()
         step_count = consistency_step_count(self.config.consistency_schedule, int(self.training_step),
-                                            self.config.consistency_schedule_steps)
-        loss_fm, loss_mc = self.model.compute_losses(observations, actions, step_count, action_is_pad)
-        if _on_any_process(not bool(torch.isfinite(loss_fm) and torch.isfinite(loss_mc)), actions.device):
+                                            self.config.consistency_schedule_steps, generator)
+        loss_fm, loss_mc = self.model.compute_losses(observations, actions, step_count, action_is_pad, generator)
+        if on_any_process(not bool(torch.isfinite(loss_fm) and torch.isfinite(loss_mc)), actions.device):
             return self._nonfinite_batch(f"the losses are not finite on at least one process "
                                          f"(here L_FM={loss_fm.item()}, L_MC={loss_mc.item()})")
         info = {"loss_fm": loss_fm.item(), "loss_mc": loss_mc.item(), "consistency_steps": float(step_count)}
@@ -220,6 +226,12 @@ class MsciPolicy(PreTrainedPolicy):
         if training:
             self.training_step += 1
         return loss, info
+
+    def _training_generator(self) -> torch.Generator:
+        """A CPU generator for this step's noise, distinct per step and per process."""
+        mixed = (int(self.noise_seed) * 6364136223846793005 + int(self.training_step) * 1442695040888963407
+                 + process_rank()) % 2**63
+        return torch.Generator().manual_seed(mixed)
 
     def _nonfinite_batch(self, problem: str) -> tuple[Tensor, dict]:
         """Raise, or with ``on_nonfinite_batch="skip"`` return a zero loss that leaves every training state
@@ -290,8 +302,9 @@ class MsciModel(nn.Module):
         return euler_sample(lambda x, t, d: self.velocity(x, t, d, cond), noise.to(cond.dtype), num_steps)
 
     def compute_losses(self, observations: dict[str, Tensor], actions: Tensor, step_count: int,
-                       action_is_pad: Tensor | None) -> tuple[Tensor, Tensor]:
-        """L_FM on the first part of the batch and L_MC on the rest (Algorithm 1)."""
+                       action_is_pad: Tensor | None, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
+        """L_FM on the first part of the batch and L_MC on the rest (Algorithm 1). All noise is drawn from
+        ``generator`` (a CPU generator) when one is given."""
         batch_size = actions.shape[0]
         n_consistency = max(1, round(batch_size * self.config.consistency_fraction))
         n_flow = batch_size - n_consistency
@@ -302,15 +315,15 @@ class MsciModel(nn.Module):
 
         # Flow matching at d = 0 on Gaussian noise.
         x1_flow = actions[n_consistency:]
-        x0_flow = torch.randn_like(x1_flow)
-        t_flow = torch.rand(n_flow, device=device)
+        x0_flow = torch.randn(x1_flow.shape, generator=generator).to(device, x1_flow.dtype)
+        t_flow = torch.rand(n_flow, generator=generator).to(device)
         xt_flow = interpolate(x0_flow, x1_flow, t_flow)
         target_flow = x1_flow - x0_flow
 
         # Multi-step consistency on codebook noise: k Euler steps of size d, targets for j·d, j = 2..k.
         x1_mc = actions[:n_consistency]
-        x0_mc = self.codebook.sample(n_consistency).to(x1_mc.dtype)
-        t_mc, d_mc = sample_consistency_times(n_consistency, step_count, self.config.num_step_levels, device=device)
+        x0_mc = self.codebook.sample(n_consistency, generator).to(x1_mc.dtype)
+        t_mc, d_mc = sample_consistency_times(n_consistency, step_count, self.config.num_step_levels, generator, device)
         xt_mc = interpolate(x0_mc, x1_mc, t_mc)
         cond_mc = cond[:n_consistency]
         teacher = self.ema_velocity if self.ema_velocity is not None else self.velocity
@@ -335,15 +348,6 @@ class MsciModel(nn.Module):
             _masked_mse(pred_mc[j], targets[j], None if valid is None else valid[:n_consistency]) for j in range(n_levels)
         )
         return loss_fm, loss_mc
-
-
-def _on_any_process(flag: bool, device: torch.device) -> bool:
-    """``flag`` OR-ed over the processes of ``torch.distributed`` (itself without a process group)."""
-    if process_group_size() == 1:
-        return flag
-    value = torch.tensor(float(flag), device=device)
-    dist.all_reduce(value, op=dist.ReduceOp.MAX)
-    return bool(value.item())
 
 
 def _masked_mse(pred: Tensor, target: Tensor, valid: Tensor | None) -> Tensor:

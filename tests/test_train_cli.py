@@ -37,9 +37,12 @@ def trained_run(state_image_dataset, tmp_path_factory):
     home = out.parent / "home"
     args = [f"--dataset.repo_id={state_image_dataset.repo_id}", f"--dataset.root={state_image_dataset.root}",
             "--policy.type=msci", "--policy.push_to_hub=false", "--policy.device=cpu", "--policy.aga_n_start=8",
-            *SMALL, "--steps=24", "--batch_size=8", "--save_freq=12", "--log_freq=4", "--num_workers=0",
+            *SMALL, "--steps=24", "--batch_size=4", "--save_freq=12", "--log_freq=4", "--num_workers=0",
             "--wandb.enable=false", f"--output_dir={out}"]
     log = _run(args, out.parent, home)
+    # Batch 4 divides the 92 usable frames (4 episodes x (30 - drop_n_last_frames 7)), so every batch is
+    # full: LeRobot 0.6.1 places a resumed run's data by step x batch size, which is off by the short
+    # batch that ends an epoch when it is not.
     # Keep the uninterrupted run's final checkpoint before the resumed run overwrites it.
     final = out.parent / "uninterrupted_final"
     shutil.copytree(out / "checkpoints" / "000024" / "pretrained_model", final)
@@ -64,7 +67,7 @@ def test_train_logs_aga_metrics_and_writes_checkpoints(trained_run):
 
 
 def test_resume_continues_from_saved_aga_state(trained_run):
-    out, home, _, uninterrupted = trained_run
+    out, home, first_log, uninterrupted = trained_run
     mid = load_file(out / "checkpoints" / "000012" / "pretrained_model" / "model.safetensors")
     assert int(mid["aga.step"]) == 12 and int(mid["training_step"]) == 12
     config = out / "checkpoints" / "000012" / "pretrained_model" / "train_config.json"
@@ -73,9 +76,15 @@ def test_resume_continues_from_saved_aga_state(trained_run):
     assert logged_steps and min(logged_steps) > 12, logged_steps
     resumed = load_file(out / "checkpoints" / "000024" / "pretrained_model" / "model.safetensors")
     first = load_file(uninterrupted / "model.safetensors")
-    # The counters continue from the checkpoint rather than restarting at 0...
+    # On CPU the resumed run is the uninterrupted run: every weight, the AGA state (c, last losses,
+    # step), the schedule's step counter and the codebook are equal at step 24.
+    assert set(resumed) == set(first)
+    different = [k for k in first if not (resumed[k] == first[k]).all()]
+    assert not different, different
     assert int(resumed["aga.step"]) == 24 and int(resumed["training_step"]) == 24
-    # ...and the codebook is the one saved with the model.
-    assert (resumed["model.codebook.entries"] == first["model.codebook.entries"]).all()
     assert (resumed["model.codebook.entries"] == mid["model.codebook.entries"]).all()
-    assert 0.01 <= float(resumed["aga.c"]) <= 1.0
+    # The loss curve continues where it left off: the same values at the same steps.
+    def curve(text):
+        return dict(re.findall(r"\bstep:(\d+) .*?\bloss:([0-9.]+)", text))
+    resumed_curve, first_curve = curve(log), curve(first_log)
+    assert resumed_curve and all(first_curve[step] == loss for step, loss in resumed_curve.items())
