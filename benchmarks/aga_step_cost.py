@@ -13,13 +13,10 @@ The target we hold ourselves to: an AGA step costs at most 2.5x a plain flow-mat
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import platform
 import statistics
 import sys
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 import torch
@@ -29,7 +26,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot_policy_msci import MsciConfig, MsciPolicy
 
 sys.path.insert(0, str(Path(__file__).parent))
-from plotting import bar_chart  # noqa: E402
+from report import bar_chart, header_lines, write_results  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
 TARGET_RATIO = 2.5
@@ -114,16 +111,10 @@ def main(argv: list[str] | None = None) -> int:
     verdict = "met" if worst_aga <= TARGET_RATIO else "MISSED"
 
     command = "python benchmarks/aga_step_cost.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    lines = [
-        f"# AGA training-step cost{' (smoke run: not a measurement)' if args.smoke else ''}",
-        "",
-        f"- date: {datetime.now(timezone.utc).isoformat(timespec='seconds')}",
-        f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
-        f"{torch.get_num_threads()} torch threads, torch {torch.__version__}, CPU only",
-        f"- command: `{command.strip()}`",
-        f"- budget: {args.warmup} warm-up + {args.steps} timed steps per method, batch {args.batch_size}, "
+    lines = header_lines("AGA training-step cost", args.smoke, command, [
+        f"budget: {args.warmup} warm-up + {args.steps} timed steps per method, batch {args.batch_size}, "
         f"{'state + 96x96 camera' if args.image else 'state only'}, consistency k = 4, {n_params:,} parameters",
-        "",
+    ]) + [
         "| method | median step (ms) | p95 step (ms) | x sum of losses |",
         "|---|---|---|---|",
         *[f"| {m} | {med:.1f} | {p95:.1f} | {ratio:.2f} |" for m, med, p95, ratio in rows],
@@ -133,12 +124,9 @@ def main(argv: list[str] | None = None) -> int:
         "The baseline already includes the k Euler steps that build the consistency targets; the AGA rows add",
         "the two per-loss gradient passes. Raw step times are in the JSON file beside this one.",
     ]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("\n".join(lines) + "\n")
-    out.with_suffix(".json").write_text(json.dumps({"command": command, "raw_step_seconds": raw}, indent=1))
+    write_results(out, lines, {"command": command, "raw_step_seconds": raw})
     bar_chart({m: med for m, med, _, _ in rows}, None, "median training step (ms)",
               f"msci training step, batch {args.batch_size}, CPU", out.with_suffix(".png"))
-    print("\n".join(lines))
     return 0
 
 

@@ -12,12 +12,9 @@ should not. This isolates the generative part of the method from any environment
 from __future__ import annotations
 
 import argparse
-import json
-import platform
 import statistics
 import sys
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 import torch
@@ -27,7 +24,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot_policy_msci import MsciConfig, MsciPolicy
 
 sys.path.insert(0, str(Path(__file__).parent))
-from plotting import line_chart  # noqa: E402
+from report import header_lines, line_chart, write_results  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
 MODE = 0.8
@@ -108,16 +105,11 @@ def main(argv: list[str] | None = None) -> int:
     summary = {m: {n: mean_std([r["scores"][n]["hit_rate"] for r in runs]) for n in NFES} for m, runs in raw.items()}
     command = "python benchmarks/toy_bimodal.py " + " ".join(argv if argv is not None else sys.argv[1:])
     header = "| method | " + " | ".join(f"hit rate, {n} NFE" for n in NFES) + " | train s / seed |"
-    lines = [
-        f"# Toy bimodal chunks: one-step quality{' (smoke run: not a measurement)' if args.smoke else ''}",
-        "",
-        f"- date: {datetime.now(timezone.utc).isoformat(timespec='seconds')}",
-        f"- machine: {platform.platform()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}, CPU only",
-        f"- command: `{command.strip()}`",
-        f"- budget: {args.steps} AdamW steps (lr 1e-3, batch {args.batch_size}) per seed, {args.seeds} seeds, "
+    lines = header_lines("Toy bimodal chunks: one-step quality", args.smoke, command, [
+        f"budget: {args.steps} AdamW steps (lr 1e-3, batch {args.batch_size}) per seed, {args.seeds} seeds, "
         f"{args.samples} samples scored per NFE; a tiny UDiT1d (hidden 32), state-only observation",
-        f"- task: every chunk is all +{MODE} or all -{MODE}; a hit is a chunk within {TOLERANCE} of a mode",
-        "",
+        f"task: every chunk is all +{MODE} or all -{MODE}; a hit is a chunk within {TOLERANCE} of a mode",
+    ]) + [
         header,
         "|---|" + "---|" * (len(NFES) + 1),
         *[f"| {m} | " + " | ".join(f"{by[n][0]:.3f} ± {by[n][1]:.3f}" for n in NFES)
@@ -126,13 +118,10 @@ def main(argv: list[str] | None = None) -> int:
         "Mean ± std over seeds. Per-seed numbers, including the fraction of positive chunks (0.5 = both modes",
         "kept), are in the JSON file beside this one; the plot is the PNG beside it.",
     ]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("\n".join(lines) + "\n")
-    out.with_suffix(".json").write_text(json.dumps({"command": command, "runs": raw}, indent=1))
+    write_results(out, lines, {"command": command, "runs": raw})
     line_chart(NFES, {m: ([by[n][0] for n in NFES], [by[n][1] for n in NFES]) for m, by in summary.items()},
                "NFE (sampling steps)", f"hit rate (all actions within {TOLERANCE} of a mode)",
                "Toy bimodal chunks: one-step quality", out.with_suffix(".png"), log_x=True, ylim=(0, 1))
-    print("\n".join(lines))
     return 0
 
 

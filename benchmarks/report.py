@@ -1,9 +1,38 @@
-"""PNG plots for the benchmark results, written beside their markdown tables."""
+"""Writing benchmark results: a markdown file with the machine, command, budget and date, the raw
+numbers as JSON beside it, and PNG plots."""
 
 from __future__ import annotations
 
+import json
+import platform
 from collections.abc import Mapping, Sequence
+from datetime import datetime, timezone
 from pathlib import Path
+
+import torch
+
+
+def header_lines(title: str, smoke: bool, command: str, budget: list[str]) -> list[str]:
+    """The title and the facts every results file states."""
+    return [
+        f"# {title}{' (smoke run: not a measurement)' if smoke else ''}",
+        "",
+        f"- date: {datetime.now(timezone.utc).isoformat(timespec='seconds')}",
+        f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
+        f"{torch.get_num_threads()} torch threads, torch {torch.__version__}, "
+        f"{'CUDA ' + torch.cuda.get_device_name() if torch.cuda.is_available() else 'CPU only'}",
+        f"- command: `{command.strip()}`",
+        *[f"- {line}" for line in budget],
+        "",
+    ]
+
+
+def write_results(out: Path, lines: list[str], raw: dict) -> None:
+    """The markdown to ``out`` and ``raw`` to the JSON file beside it; prints the markdown."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n")
+    out.with_suffix(".json").write_text(json.dumps(raw, indent=1))
+    print("\n".join(lines))
 
 
 def _pyplot():
