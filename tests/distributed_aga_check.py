@@ -1,4 +1,4 @@
-"""Run under `accelerate launch --cpu --num_processes 2`: AGA with DDP (gloo) against one process.
+"""Run under `accelerate launch --multi_gpu --num_processes 2` on CPU: AGA with DDP (gloo) against one process.
 
 Each process trains a DDP-wrapped two-loss module on its half of a fixed global batch, with AGA inside
 the module's forward as in MsciPolicy. Every process also keeps a plain copy trained on the whole batch

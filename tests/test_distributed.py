@@ -1,4 +1,4 @@
-"""Multi-process training (torch.distributed, gloo on CPU) and mixed precision."""
+"""Multi-process training (`accelerate launch`, DDP over gloo on CPU) and mixed precision."""
 
 import json
 import math
@@ -19,15 +19,18 @@ BIN = Path(sys.executable).parent
 HERE = Path(__file__).parent
 
 
-def _torchrun(args, cwd, port, env=None):
-    cmd = [str(BIN / "torchrun"), "--nproc_per_node", "2", "--master_addr", "127.0.0.1", "--master_port", str(port), *args]
+def _accelerate_launch(args, cwd, port, env=None):
+    """Two CPU processes: accelerate's multi-process launcher (torch.distributed.run underneath); with the
+    policy on CPU, LeRobot's Accelerator(cpu=True) then trains with DDP over gloo."""
+    cmd = [str(BIN / "accelerate"), "launch", "--multi_gpu", "--num_processes", "2", "--num_machines", "1",
+           "--mixed_precision", "no", "--dynamo_backend", "no", "--main_process_port", str(port), *args]
     proc = subprocess.run(cmd, cwd=cwd, env=dict(os.environ, **(env or {})), capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, (proc.stdout + proc.stderr)[-5000:]
     return proc.stdout + proc.stderr
 
 
 def test_aga_under_ddp_matches_one_process_on_the_global_batch(tmp_path):
-    _torchrun([str(HERE / "distributed_aga_check.py"), str(tmp_path / "rank_RANK.json")], tmp_path, 29611)
+    _accelerate_launch([str(HERE / "distributed_aga_check.py"), str(tmp_path / "rank_RANK.json")], tmp_path, 29611)
     ranks = [json.loads((tmp_path / f"rank_{r}.json").read_text()) for r in (0, 1)]
     assert all(r["world"] == 2 for r in ranks)
     for rank in ranks:
@@ -45,7 +48,7 @@ def test_aga_under_ddp_matches_one_process_on_the_global_batch(tmp_path):
 
 def test_lerobot_train_with_two_processes(state_image_dataset, tmp_path):
     out = tmp_path / "run"
-    log = _torchrun([str(BIN / "lerobot-train"), f"--dataset.repo_id={state_image_dataset.repo_id}",
+    log = _accelerate_launch([str(BIN / "lerobot-train"), f"--dataset.repo_id={state_image_dataset.repo_id}",
                      f"--dataset.root={state_image_dataset.root}", "--policy.type=msci", "--policy.push_to_hub=false",
                      "--policy.device=cpu", "--policy.aga_n_start=4", *SMALL, "--steps=8", "--batch_size=4",
                      "--save_freq=8", "--log_freq=4", "--num_workers=0", "--wandb.enable=false", f"--output_dir={out}"],
