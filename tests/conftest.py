@@ -8,6 +8,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 sys.path.insert(0, str(Path(__file__).parents[1] / "examples"))
 # Nothing in the suite may reach the hub.
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+# MuJoCo renders headless through EGL (Mesa's llvmpipe on a machine without a GPU).
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 @pytest.fixture(scope="session")
