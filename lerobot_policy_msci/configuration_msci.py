@@ -43,6 +43,9 @@ class MsciConfig(PreTrainedConfig):
             when `crop_is_random`, centred at inference.
         crop_is_random: See `crop_shape`.
         spatial_softmax_num_keypoints: Keypoints extracted from each ResNet feature map.
+        tactile_feature_keys: Image features that are tactile images (GelSight frames, simulated force
+            maps); they get their own ResNet-18, separate from the cameras'. None means every image key
+            whose name contains "tactile".
         obs_token_dim: Width of the observation tokens and of the fusion transformer.
         fusion_num_layers: Layers of the transformer that fuses state and image tokens.
         fusion_num_heads: Attention heads of the fusion transformer.
@@ -109,6 +112,7 @@ class MsciConfig(PreTrainedConfig):
     crop_shape: tuple[int, int] | None = None
     crop_is_random: bool = True
     spatial_softmax_num_keypoints: int = 32
+    tactile_feature_keys: list[str] | None = None
     obs_token_dim: int = 256
     fusion_num_layers: int = 2
     fusion_num_heads: int = 4
@@ -233,11 +237,22 @@ class MsciConfig(PreTrainedConfig):
                 "msci needs at least one state ('observation.state' or 'observation.environment_state') or image "
                 f"input; got input features {list(self.input_features)}"
             )
+        unknown = sorted(set(self.tactile_feature_keys or []) - set(self.image_features))
+        if unknown:
+            raise ValueError(f"tactile_feature_keys {unknown} are not image input features; the image features "
+                             f"are {sorted(self.image_features)}")
         for key, ft in self.image_features.items():
             if len(ft.shape) != 3:
                 raise ValueError(f"{key}: expected an image feature of shape (C, H, W), got {ft.shape}")
             if self.crop_shape is not None and (self.crop_shape[0] > ft.shape[1] or self.crop_shape[1] > ft.shape[2]):
                 raise ValueError(f"crop_shape {tuple(self.crop_shape)} must fit in {key} of shape {ft.shape}")
+
+    @property
+    def tactile_features(self) -> dict[str, PolicyFeature]:
+        """The image features that are tactile (see ``tactile_feature_keys``)."""
+        if self.tactile_feature_keys is None:
+            return {key: ft for key, ft in self.image_features.items() if "tactile" in key}
+        return {key: self.image_features[key] for key in self.tactile_feature_keys}
 
     @property
     def state_features(self) -> dict[str, PolicyFeature]:

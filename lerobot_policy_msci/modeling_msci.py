@@ -266,7 +266,8 @@ class MsciModel(nn.Module):
         self.obs_encoder = ObservationEncoder(
             state_dims={key: ft.shape[0] for key, ft in config.state_features.items()},
             image_shapes={key: tuple(ft.shape) for key, ft in config.image_features.items()},
-            image_modalities={key: "vision" for key in config.image_features},
+            image_modalities={key: "tactile" if key in config.tactile_features else "vision"
+                              for key in config.image_features},
             n_obs_steps=config.n_obs_steps,
             token_dim=config.obs_token_dim,
             num_layers=config.fusion_num_layers,

@@ -40,3 +40,16 @@ def test_toy_bimodal_smoke_writes_table_json_and_plot(tmp_path):
     runs = json.loads(out.with_suffix(".json").read_text())["runs"]
     assert set(runs) == set(toy_bimodal.METHODS)
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_inference_latency_smoke_writes_a_table(tmp_path):
+    import inference_latency
+
+    out = tmp_path / "latency.md"
+    assert inference_latency.main(["--smoke", "--out", str(out)]) == 0
+    text = out.read_text()
+    for name in inference_latency.CONFIGS:
+        assert f"| {name} |" in text
+    raw = json.loads(out.with_suffix(".json").read_text())["raw"]
+    assert all(len(r["chunk_ms"]) == 2 and len(r["queue_ms"]) == 2 * 7 for r in raw.values())
+    assert out.with_suffix(".png").is_file()

@@ -164,3 +164,22 @@ def test_ema_targets_follow_the_online_network():
     policy.update()
     torch.testing.assert_close(ema.output_proj.weight, torch.full_like(ema.output_proj.weight, 0.5))
     assert "model.ema_velocity.output_proj.weight" in policy.state_dict()
+
+
+def test_tactile_images_get_their_own_resnet():
+    inputs = {STATE: PolicyFeature(FeatureType.STATE, (4,)), CAM: PolicyFeature(FeatureType.VISUAL, (3, 32, 32)),
+              "observation.images.tactile": PolicyFeature(FeatureType.VISUAL, (3, 16, 16))}
+    kw = dict(device="cpu", input_features=inputs, output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))},
+              hidden_dim=32, num_heads=2, num_encoder_layers=1, obs_token_dim=32, fusion_num_layers=1,
+              fusion_num_heads=2)
+    policy = MsciPolicy(MsciConfig(**kw)).eval()
+    encoder = policy.model.obs_encoder
+    assert sorted(encoder.image_encoders) == ["tactile", "vision"]
+    assert encoder.image_modalities == {CAM: "vision", "observation.images.tactile": "tactile"}
+    frame = {**_frame(), "observation.images.tactile": torch.rand(1, 3, 16, 16)}
+    assert policy.select_action(frame).shape == (1, 2)
+    # An explicit list overrides the name rule.
+    explicit = MsciPolicy(MsciConfig(**kw, tactile_feature_keys=[CAM]))
+    assert explicit.model.obs_encoder.image_modalities[CAM] == "tactile"
+    with pytest.raises(ValueError, match=r"tactile_feature_keys \['observation.images.gelsight'\] are not image"):
+        MsciPolicy(MsciConfig(**kw, tactile_feature_keys=["observation.images.gelsight"]))

@@ -1,0 +1,126 @@
+"""Can one-step msci keep up with a 30 Hz robot on this CPU? Latency of `select_action` for a
+vision policy with the default network, at the sizes a LeRobot arm records.
+
+A new chunk is generated every `n_action_steps` calls; the other calls pop the action queue. With
+LeRobot's synchronous rollout a chunk call must finish within one control period (33.3 ms at 30 Hz)
+for that tick to be on time.
+
+    python benchmarks/inference_latency.py            # 100 chunks per configuration
+    python benchmarks/inference_latency.py --smoke    # seconds; what the test suite runs
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot_policy_msci import MsciConfig, MsciPolicy
+
+sys.path.insert(0, str(Path(__file__).parent))
+from report import bar_chart, header_lines, write_results  # noqa: E402
+
+RESULTS = Path(__file__).parent / "results"
+CONTROL_HZ = 30
+# Name -> (camera (C, H, W) or None, NFE).
+CONFIGS = {
+    "state only, 1 NFE": (None, 1),
+    "96x128 camera, 1 NFE": ((3, 96, 128), 1),
+    "240x320 camera, 1 NFE": ((3, 240, 320), 1),
+    "240x320 camera, 10 NFE": ((3, 240, 320), 10),
+}
+
+
+def make_policy(camera, nfe: int, size: dict) -> MsciPolicy:
+    inputs = {"observation.state": PolicyFeature(FeatureType.STATE, (6,))}
+    if camera:
+        inputs["observation.images.front"] = PolicyFeature(FeatureType.VISUAL, camera)
+    cfg = MsciConfig(device="cpu", input_features=inputs, num_inference_steps=nfe,
+                     output_features={"action": PolicyFeature(FeatureType.ACTION, (6,))}, **size)
+    return MsciPolicy(cfg).eval()
+
+
+def frame(camera) -> dict:
+    obs = {"observation.state": torch.randn(1, 6)}
+    if camera:
+        obs["observation.images.front"] = torch.rand(1, *camera)
+    return obs
+
+
+def percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[max(0, math.ceil(q * len(ordered)) - 1)]
+
+
+def measure(policy: MsciPolicy, camera, chunks: int) -> dict:
+    chunk_ms, queue_ms = [], []
+    policy.reset()
+    with torch.inference_mode():
+        for _ in range(3):  # warm-up chunks
+            for _ in range(policy.config.n_action_steps):
+                policy.select_action(frame(camera))
+        for _ in range(chunks):
+            for call in range(policy.config.n_action_steps):
+                obs = frame(camera)
+                start = time.perf_counter()
+                policy.select_action(obs)
+                elapsed = (time.perf_counter() - start) * 1000
+                (chunk_ms if call == 0 else queue_ms).append(elapsed)
+    n = policy.config.n_action_steps
+    return {"chunk_ms": chunk_ms, "queue_ms": queue_ms,
+            "amortised_ms": (sum(chunk_ms) + sum(queue_ms)) / (len(chunk_ms) * n)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--smoke", action="store_true", help="a tiny run that finishes in seconds")
+    parser.add_argument("--chunks", type=int, default=100)
+    parser.add_argument("--out", type=Path, default=None, help="results file (markdown); JSON and PNG beside it")
+    args = parser.parse_args(argv)
+    size = {}
+    configs = CONFIGS
+    if args.smoke:
+        args.chunks = 2
+        size = dict(hidden_dim=32, num_heads=2, num_encoder_layers=1, obs_token_dim=32, fusion_num_layers=1,
+                    fusion_num_heads=2)
+        configs = {k: ((3, 32, 32) if v[0] else None, v[1]) for k, v in CONFIGS.items()}
+    out = args.out or RESULTS / ("inference_latency" + ("_smoke" if args.smoke else "") + ".md")
+
+    torch.manual_seed(0)
+    raw, rows, n_params = {}, [], {}
+    for name, (camera, nfe) in tqdm(configs.items(), desc="configurations"):
+        policy = make_policy(camera, nfe, size)
+        n_params[name] = sum(p.numel() for p in policy.parameters())
+        raw[name] = measure(policy, camera, args.chunks)
+        chunk = raw[name]["chunk_ms"]
+        median, p95 = statistics.median(chunk), percentile(chunk, 0.95)
+        rows.append((name, median, p95, raw[name]["amortised_ms"], p95 <= 1000 / CONTROL_HZ))
+
+    command = "python benchmarks/inference_latency.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    lines = header_lines("select_action latency on this CPU", args.smoke, command, [
+        f"budget: 3 warm-up + {args.chunks} chunks per configuration, batch 1, n_obs_steps 2, horizon 16, "
+        "n_action_steps 8, default network unless smoke",
+        "parameters: " + ", ".join(f"{k}: {v:,}" for k, v in n_params.items()),
+    ]) + [
+        "| configuration | new chunk, median (ms) | new chunk, p95 (ms) | amortised per control step (ms) | chunk p95 within 33.3 ms (30 Hz) |",
+        "|---|---|---|---|---|",
+        *[f"| {n} | {m:.1f} | {p:.1f} | {a:.1f} | {'yes' if ok else 'no'} |" for n, m, p, a, ok in rows],
+        "",
+        "A chunk call encodes the observation history (ResNet-18 per frame) and runs UDiT1d NFE times; the",
+        "other calls pop the queue. Raw per-call times are in the JSON file beside this one.",
+    ]
+    write_results(out, lines, {"command": command, "raw": raw})
+    bar_chart({n: m for n, m, *_ in rows}, {n: p - m for n, m, p, *_ in rows}, "new chunk latency (ms), median; bar to p95",
+              "msci select_action, batch 1, CPU", out.with_suffix(".png"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
