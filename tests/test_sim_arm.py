@@ -20,8 +20,11 @@ BIN = Path(sys.executable).parent
 FPS = 10
 CAMERAS = "{front: {type: msci_mujoco, width: 64, height: 48, fps: 10}}"
 # The robot and teleop flags; a real SO-101 swaps exactly these (see the README, "On a real arm").
-ROBOT = ["--robot.type=msci_sim_arm", f"--robot.cameras={CAMERAS}", f"--robot.control_period_s={1 / FPS}"]
-TELEOP = ["--teleop.type=msci_scripted_leader"]
+ROBOT = ["--robot.type=msci_sim_arm", "--robot.id=follower", f"--robot.cameras={CAMERAS}",
+         f"--robot.control_period_s={1 / FPS}"]
+# As in the README; left out of the replay, whose executed actions are compared with the recorded ones.
+SAFETY = ["--robot.max_relative_target=10"]
+TELEOP = ["--teleop.type=msci_scripted_leader", "--teleop.id=leader"]
 
 
 def _arm(**kw):
@@ -94,7 +97,7 @@ def workflow(tmp_path_factory):
     work = tmp_path_factory.mktemp("sim_arm")
     env = dict(os.environ, HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(work / "home"), MUJOCO_GL="egl")
     dataset = ["--dataset.repo_id=local/sim_arm_demo", f"--dataset.root={work / 'data'}"]
-    logs = {"record": _cli("lerobot-record", [*ROBOT, *TELEOP, *dataset, "--dataset.num_episodes=2",
+    logs = {"record": _cli("lerobot-record", [*ROBOT, *SAFETY, *TELEOP, *dataset, "--dataset.num_episodes=2",
                                               "--dataset.episode_time_s=3", "--dataset.reset_time_s=0",
                                               f"--dataset.fps={FPS}", "--dataset.single_task=reach the cube",
                                               "--dataset.push_to_hub=false", "--display_data=false",
@@ -106,7 +109,7 @@ def workflow(tmp_path_factory):
                                            "--save_freq=6", "--log_freq=3", "--num_workers=0", "--wandb.enable=false",
                                            f"--output_dir={work / 'train'}"], work, env)
     policy = work / "train" / "checkpoints" / "last" / "pretrained_model"
-    logs["rollout"] = _cli("lerobot-rollout", ["--strategy.type=base", f"--policy.path={policy}", *ROBOT,
+    logs["rollout"] = _cli("lerobot-rollout", ["--strategy.type=base", f"--policy.path={policy}", *ROBOT, *SAFETY,
                                                f"--robot.action_log_path={work / 'rollout.jsonl'}",
                                                "--task=reach the cube", "--duration=3", f"--fps={FPS}",
                                                "--play_sounds=false"], work, env)
