@@ -1,7 +1,8 @@
 """lerobot_policy_msci: the MSCI one-step shortcut policy as a LeRobot plugin.
 
 Importing the package registers the ``msci`` policy type, the ``msci_sim_arm`` robot type, the
-``msci_scripted_leader`` teleoperator type and the ``msci_mujoco`` camera type with LeRobot; LeRobot's
+``msci_scripted_leader`` teleoperator type, the ``msci_mujoco`` camera type and the ``msci_kitchen``
+env type with LeRobot; LeRobot's
 plugin discovery imports it in every CLI for each installed distribution named ``lerobot_policy_*``.
 """
 
@@ -16,5 +17,6 @@ from .configuration_msci import MsciConfig
 from .modeling_msci import MsciPolicy
 from .processor_msci import make_msci_pre_post_processors
 from .sim_arm import MsciScriptedLeaderConfig, MsciSimArmConfig, MujocoCameraConfig  # noqa: F401  (registers them)
+from .envs.configs import MsciKitchenEnvConfig  # noqa: F401  (registers the env types)
 
 __all__ = ["MsciConfig", "MsciPolicy", "make_msci_pre_post_processors", "__version__"]

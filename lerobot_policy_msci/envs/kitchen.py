@@ -1,0 +1,131 @@
+"""Franka Kitchen (gymnasium-robotics FrankaKitchen-v1) as a LeRobot env type, with state observations.
+
+Every episode asks for the same four subtasks as Diffusion Policy's Kitchen benchmark: microwave,
+kettle, light switch and slide cabinet, in any order. The env itself has no start randomisation, so
+the robot's start joints get uniform noise, which makes demos and evaluation episodes differ.
+
+Observations (LeRobot names after `preprocess_observation`):
+- ``agent_pos`` -> ``observation.state``: the 9 robot joint positions (7 arm, 2 fingers);
+- ``environment_state`` -> ``observation.environment_state``: the 21 object joint positions.
+These are the robot and object positions of the env's 59-dimensional observation (its velocities are
+left out, as in Diffusion Policy's low-dimensional Kitchen setup).
+
+The reward of a step is the number of subtasks completed at that step, so an episode's return is its
+number of completed subtasks; ``info["is_success"]`` is True once all four are done. Diffusion
+Policy's metric p1..p4 (the fraction of episodes that complete at least 1..4 subtasks) follows from
+the per-episode returns that ``lerobot-eval`` writes (see ``kitchen_metrics``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import gymnasium as gym
+import numpy as np
+
+SUBTASKS = ("microwave", "kettle", "light switch", "slide cabinet")
+TASK_DESCRIPTION = "open the microwave, move the kettle, turn on the light and open the slide cabinet"
+ROBOT_QPOS = slice(0, 9)
+OBJECT_QPOS = slice(18, 39)
+
+
+class MsciKitchenEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
+    # lerobot-eval asks every env for these (a failed call shuts down an async vector env's worker).
+    task = "Kitchen-v0"
+    task_description = TASK_DESCRIPTION
+
+    def __init__(self, start_noise_rad: float = 0.03, render_width: int = 224, render_height: int = 224,
+                 render_mode: str = "rgb_array"):
+        """The episode length is the TimeLimit that ``gym.make("msci/Kitchen-v0", max_episode_steps=...)``
+        puts around this env (450 by default)."""
+        import gymnasium_robotics
+
+        gym.register_envs(gymnasium_robotics)
+        if start_noise_rad < 0:
+            raise ValueError(f"start_noise_rad must be >= 0, got {start_noise_rad}")
+        self.render_mode = render_mode
+        self.start_noise_rad = start_noise_rad
+        # The bare env, without its own TimeLimit: the one of this env's registration applies.
+        self.kitchen = gym.make("FrankaKitchen-v1", tasks_to_complete=list(SUBTASKS), render_mode=render_mode,
+                                width=render_width, height=render_height).unwrapped
+        # Shadows make software (llvmpipe) rendering of this scene many times slower.
+        self.kitchen.model.light_castshadow[:] = 0
+        self.observation_space = gym.spaces.Dict({
+            "agent_pos": gym.spaces.Box(-np.inf, np.inf, (ROBOT_QPOS.stop - ROBOT_QPOS.start,), np.float32),
+            "environment_state": gym.spaces.Box(-np.inf, np.inf, (OBJECT_QPOS.stop - OBJECT_QPOS.start,), np.float32),
+        })
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (9,), np.float32)
+        self.completed: list[str] = []
+
+    @staticmethod
+    def split_observation(observation: np.ndarray) -> dict[str, np.ndarray]:
+        """The env's 59-dim observation -> this env type's observation dict (also used by converters)."""
+        return {"agent_pos": np.asarray(observation[ROBOT_QPOS], np.float32),
+                "environment_state": np.asarray(observation[OBJECT_QPOS], np.float32)}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs, info = self.kitchen.reset(seed=seed)
+        if self.start_noise_rad > 0:
+            obs = self._perturb_start()
+        self.completed = []
+        return self.split_observation(obs["observation"]), {"is_success": False, "n_completed": 0}
+
+    def _perturb_start(self) -> dict:
+        """Uniform noise on the 7 arm joints' start positions (the fingers keep their opening), at rest,
+        with the position servos' targets moved along so that the arm holds the new pose."""
+        import mujoco
+
+        model, data = self.kitchen.model, self.kitchen.data
+        low, high = model.jnt_range[:7, 0], model.jnt_range[:7, 1]
+        noise = self.np_random.uniform(-self.start_noise_rad, self.start_noise_rad, size=7)
+        data.qpos[:7] = np.clip(data.qpos[:7] + noise, low, high)
+        data.qvel[:] = 0.0
+        data.ctrl[:7] = data.qpos[:7]
+        mujoco.mj_forward(model, data)
+        # Refreshing the observation also refreshes the robot's cached joints, the base of its next target.
+        return self.kitchen._get_obs(self.kitchen.robot_env._get_obs())
+
+    def step(self, action: np.ndarray):
+        obs, _, terminated, truncated, info = self.kitchen.step(np.asarray(action, dtype=np.float64))
+        new = [task for task in info["step_task_completions"] if task not in self.completed]
+        self.completed.extend(new)
+        info = {"is_success": len(self.completed) == len(SUBTASKS), "n_completed": len(self.completed),
+                "completed": list(self.completed)}
+        return self.split_observation(obs["observation"]), float(len(new)), terminated, truncated, info
+
+    def render(self):
+        return self.kitchen.render()
+
+    def close(self):
+        self.kitchen.close()
+
+
+def kitchen_metrics_from_eval_info(eval_info: dict) -> dict[str, float]:
+    """p1..p4 from the ``eval_info.json`` that ``lerobot-eval --env.type=msci_kitchen`` writes: each
+    episode's sum of rewards is its number of completed subtasks."""
+    completed = [round(r) for task in eval_info["per_task"] for r in task["metrics"]["sum_rewards"]]
+    return kitchen_metrics(completed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``msci-kitchen-metrics <eval_info.json>``: print Diffusion Policy's p1..p4 for a lerobot-eval run."""
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("eval_info", help="the eval_info.json of a lerobot-eval run on --env.type=msci_kitchen")
+    args = parser.parse_args(argv)
+    with open(args.eval_info) as f:
+        metrics = kitchen_metrics_from_eval_info(json.load(f))
+    print("  ".join(f"{k}={v:.3f}" for k, v in metrics.items()))
+    return 0
+
+
+def kitchen_metrics(completed_per_episode: Sequence[int]) -> dict[str, float]:
+    """Diffusion Policy's p1..p4: the fraction of episodes that complete at least k subtasks."""
+    counts = np.asarray(completed_per_episode)
+    if counts.size == 0:
+        raise ValueError("kitchen_metrics needs at least one episode")
+    return {f"p{k}": float((counts >= k).mean()) for k in range(1, len(SUBTASKS) + 1)}

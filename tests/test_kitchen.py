@@ -1,0 +1,123 @@
+"""The Franka Kitchen env type, its scripted expert, the demo recorder and lerobot-eval on it."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from lerobot.envs.configs import EnvConfig
+from lerobot_policy_msci.envs import KITCHEN_GYM_ID
+from lerobot_policy_msci.envs.configs import MsciKitchenEnvConfig
+from lerobot_policy_msci.envs.kitchen import MsciKitchenEnv, kitchen_metrics, kitchen_metrics_from_eval_info
+from lerobot_policy_msci.envs.record_demos import KITCHEN_FEATURES, record_kitchen
+from test_train_cli import SMALL
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = gym.make(KITCHEN_GYM_ID, max_episode_steps=450)
+    yield env
+    env.close()
+
+
+def test_observation_mapping(env):
+    obs, info = env.reset(seed=0)
+    assert set(obs) == {"agent_pos", "environment_state"}
+    assert obs["agent_pos"].shape == (9,) and obs["environment_state"].shape == (21,)
+    assert obs["agent_pos"].dtype == np.float32
+    raw = env.unwrapped.kitchen._get_obs(env.unwrapped.kitchen.robot_env._get_obs())["observation"]
+    split = MsciKitchenEnv.split_observation(raw)
+    np.testing.assert_allclose(split["agent_pos"], raw[0:9].astype(np.float32))
+    np.testing.assert_allclose(split["environment_state"], raw[18:39].astype(np.float32))
+    assert info == {"is_success": False, "n_completed": 0}
+
+
+def test_start_noise_makes_episodes_differ(env):
+    a, _ = env.reset(seed=1)
+    b, _ = env.reset(seed=2)
+    c, _ = env.reset(seed=1)
+    assert np.abs(a["agent_pos"][:7] - b["agent_pos"][:7]).max() > 1e-3
+    # Up to the env's own observation noise (1% of the joint range), the same seed gives the same start.
+    assert np.abs(a["agent_pos"][:7] - c["agent_pos"][:7]).max() < 0.05
+
+
+def test_render_returns_a_frame(env):
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (224, 224, 3) and frame.dtype == np.uint8 and frame.std() > 1
+
+
+def test_env_config_matches_the_dataset_features():
+    cfg = EnvConfig.get_choice_class("msci_kitchen")()
+    assert isinstance(cfg, MsciKitchenEnvConfig) and cfg.gym_id == KITCHEN_GYM_ID
+    assert cfg.features["agent_pos"].shape == KITCHEN_FEATURES["observation.state"]["shape"]
+    assert cfg.features["environment_state"].shape == KITCHEN_FEATURES["observation.environment_state"]["shape"]
+    assert cfg.features["action"].shape == KITCHEN_FEATURES["action"]["shape"]
+    assert cfg.features_map == {"action": "action", "agent_pos": "observation.state",
+                                "environment_state": "observation.environment_state"}
+    with pytest.raises(ValueError, match="episode_length must be >= 1"):
+        MsciKitchenEnvConfig(episode_length=0)
+
+
+def test_kitchen_metrics():
+    assert kitchen_metrics([0, 1, 4, 2]) == {"p1": 0.75, "p2": 0.5, "p3": 0.25, "p4": 0.25}
+    info = {"per_task": [{"metrics": {"sum_rewards": [4.0, 3.0]}}, {"metrics": {"sum_rewards": [0.0]}}]}
+    assert kitchen_metrics_from_eval_info(info)["p3"] == pytest.approx(2 / 3)
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    root = tmp_path_factory.mktemp("kitchen") / "demos"
+    return root, record_kitchen(root, "local/msci_kitchen", episodes=3, seed=0)
+
+
+def test_expert_completes_all_four_subtasks_on_fixed_seeds(demos):
+    """Stated rate: on seeds 0..2 the expert completes all four subtasks in at least 2 of 3 episodes
+    (benchmarks/experts.py measures more episodes)."""
+    _, summary = demos
+    assert summary.attempted == 3 and summary.kept >= 2, summary
+
+
+def test_recorded_dataset_has_the_env_features(demos):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root, summary = demos
+    dataset = LeRobotDataset("local/msci_kitchen", root=root)
+    assert dataset.meta.total_episodes == summary.kept and dataset.meta.total_frames == summary.frames
+    assert dataset.fps == 12
+    item = dataset[0]
+    assert item["observation.state"].shape == (9,) and item["observation.environment_state"].shape == (21,)
+    assert item["action"].shape == (9,) and float(item["action"].abs().max()) <= 1.0
+
+
+def test_lerobot_eval_runs_a_trained_msci_on_kitchen(demos, tmp_path):
+    root, _ = demos
+    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(tmp_path / "home"), MUJOCO_GL="egl")
+
+    def run(name, args):
+        proc = subprocess.run([str(BIN / name), *args], cwd=tmp_path, env=env, capture_output=True, text=True,
+                              timeout=600)
+        assert proc.returncode == 0, (proc.stdout + proc.stderr)[-5000:]
+        return proc.stdout + proc.stderr
+
+    run("lerobot-train", ["--dataset.repo_id=local/msci_kitchen", f"--dataset.root={root}", "--policy.type=msci",
+                          "--policy.push_to_hub=false", "--policy.device=cpu", *SMALL, "--steps=4", "--batch_size=8",
+                          "--save_freq=4", "--log_freq=2", "--num_workers=0", "--wandb.enable=false",
+                          f"--output_dir={tmp_path / 'train'}"])
+    policy = tmp_path / "train" / "checkpoints" / "last" / "pretrained_model"
+    run("lerobot-eval", [f"--policy.path={policy}", "--env.type=msci_kitchen", "--env.episode_length=20",
+                         "--eval.n_episodes=2", "--eval.batch_size=2", "--policy.device=cpu",
+                         f"--output_dir={tmp_path / 'eval'}"])
+    eval_info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert eval_info["overall"]["n_episodes"] == 2
+    assert set(kitchen_metrics_from_eval_info(eval_info)) == {"p1", "p2", "p3", "p4"}
+    assert list((tmp_path / "eval" / "videos").rglob("*.mp4"))
+    out = run("msci-kitchen-metrics", [str(tmp_path / "eval" / "eval_info.json")])
+    assert "p1=" in out and "p4=" in out
