@@ -53,3 +53,13 @@ def test_inference_latency_smoke_writes_a_table(tmp_path):
     raw = json.loads(out.with_suffix(".json").read_text())["raw"]
     assert all(len(r["chunk_ms"]) == 2 and len(r["queue_ms"]) == 2 * 7 for r in raw.values())
     assert out.with_suffix(".png").is_file()
+
+
+def test_experts_smoke_writes_a_table(tmp_path):
+    import experts
+
+    out = tmp_path / "experts.md"
+    assert experts.main(["--smoke", "--out", str(out)]) == 0
+    assert "| Franka Kitchen (IK expert) |" in out.read_text()
+    episodes = json.loads(out.with_suffix(".json").read_text())["kitchen_episodes"]
+    assert len(episodes) == 1 and episodes[0]["steps"] == 30

@@ -1,0 +1,82 @@
+"""Scripted experts' success rates on many seeded episodes (the suite checks only a few).
+
+    python benchmarks/experts.py                 # Kitchen, 50 episodes from seed 1000
+    python benchmarks/experts.py --smoke         # seconds; what the test suite runs
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+from lerobot_policy_msci.envs import KITCHEN_GYM_ID
+from lerobot_policy_msci.envs.kitchen import SUBTASKS, kitchen_metrics
+from lerobot_policy_msci.envs.kitchen_expert import KitchenIKExpert
+
+sys.path.insert(0, str(Path(__file__).parent))
+from report import bar_chart, header_lines, write_results  # noqa: E402
+
+RESULTS = Path(__file__).parent / "results"
+
+
+def kitchen_episode(env, seed: int, order: list[str]) -> dict:
+    env.reset(seed=seed)
+    expert = KitchenIKExpert(order)
+    steps, info = 0, {"completed": []}
+    while True:
+        _, _, terminated, truncated, info = env.step(expert.act(env.unwrapped.kitchen))
+        steps += 1
+        if terminated or truncated:
+            return {"seed": seed, "order": order, "completed": list(info["completed"]), "steps": steps}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--smoke", action="store_true")
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=1000, help="first seed (the suite uses 0..2)")
+    parser.add_argument("--episode-length", type=int, default=450)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args(argv)
+    if args.smoke:
+        args.episodes, args.episode_length = 1, 30
+    out = args.out or RESULTS / ("experts" + ("_smoke" if args.smoke else "") + ".md")
+
+    env = gym.make(KITCHEN_GYM_ID, max_episode_steps=args.episode_length)
+    rng = np.random.default_rng(args.seed)
+    episodes, start = [], time.perf_counter()
+    for seed in tqdm(range(args.seed, args.seed + args.episodes), desc="kitchen expert", unit="episode"):
+        episodes.append(kitchen_episode(env, seed, [str(t) for t in rng.permutation(SUBTASKS)]))
+    seconds = time.perf_counter() - start
+    env.close()
+
+    per_subtask = {t: float(np.mean([t in e["completed"] for e in episodes])) for t in SUBTASKS}
+    p = kitchen_metrics([len(e["completed"]) for e in episodes])
+    command = "python benchmarks/experts.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    lines = header_lines("Scripted experts", args.smoke, command, [
+        f"budget: Kitchen, {args.episodes} episodes, seeds {args.seed}..{args.seed + args.episodes - 1}, random "
+        f"subtask order per episode, start noise 0.03 rad, {args.episode_length} steps; {seconds / args.episodes:.2f} "
+        "s per episode",
+    ]) + [
+        "| task | " + " | ".join(SUBTASKS) + " | p1 | p2 | p3 | p4 | mean steps |",
+        "|---|" + "---|" * (len(SUBTASKS) + 5),
+        "| Franka Kitchen (IK expert) | " + " | ".join(f"{per_subtask[t]:.2f}" for t in SUBTASKS) + " | "
+        + " | ".join(f"{p[f'p{k}']:.2f}" for k in range(1, 5)) + f" | {np.mean([e['steps'] for e in episodes]):.0f} |",
+        "",
+        "Per-subtask columns: the fraction of episodes in which that subtask was completed. The kettle is lifted by",
+        "its handle, not pushed. Per-episode orders and results are in the JSON file beside this one.",
+        "PushT's expert is not in this file yet.",
+    ]
+    write_results(out, lines, {"command": command, "kitchen_episodes": episodes})
+    bar_chart({**per_subtask, **p}, None, "fraction of episodes", "Kitchen IK expert", out.with_suffix(".png"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
