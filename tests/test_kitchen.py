@@ -121,3 +121,34 @@ def test_lerobot_eval_runs_a_trained_msci_on_kitchen(demos, tmp_path):
     assert list((tmp_path / "eval" / "videos").rglob("*.mp4"))
     out = run("msci-kitchen-metrics", [str(tmp_path / "eval" / "eval_info.json")])
     assert "p1=" in out and "p4=" in out
+
+
+def test_minari_kitchen_converter(tmp_path, monkeypatch):
+    """A tiny Minari dataset recorded here with DataCollector converts to the env type's features."""
+    import gymnasium_robotics
+    import minari
+
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot_policy_msci.envs.kitchen import SUBTASKS
+    from lerobot_policy_msci.envs.minari_kitchen import convert_minari_kitchen
+
+    gym.register_envs(gymnasium_robotics)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    kitchen = minari.DataCollector(gym.make("FrankaKitchen-v1", tasks_to_complete=list(SUBTASKS), max_episode_steps=15))
+    rng = np.random.default_rng(0)
+    for episode in range(2):
+        kitchen.reset(seed=episode)
+        for _ in range(15):
+            kitchen.step(rng.uniform(-1, 1, 9))
+    source = kitchen.create_dataset(dataset_id="test/kitchen-tiny-v0", algorithm_name="random")
+    summary = convert_minari_kitchen("test/kitchen-tiny-v0", tmp_path / "converted", "local/kitchen_tiny", download=False)
+    assert summary.frames == source.total_steps == 30
+
+    dataset = LeRobotDataset("local/kitchen_tiny", root=tmp_path / "converted")
+    assert dataset.meta.total_episodes == 2
+    first = next(iter(source.iterate_episodes()))
+    item = dataset[3]
+    np.testing.assert_allclose(item["observation.state"].numpy(), first.observations["observation"][3][0:9], rtol=1e-5)
+    np.testing.assert_allclose(item["observation.environment_state"].numpy(), first.observations["observation"][3][18:39],
+                               rtol=1e-5)
+    np.testing.assert_allclose(item["action"].numpy(), first.actions[3], rtol=1e-5)
