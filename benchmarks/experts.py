@@ -17,23 +17,12 @@ from tqdm import tqdm
 
 from lerobot_policy_msci.envs import KITCHEN_GYM_ID
 from lerobot_policy_msci.envs.kitchen import SUBTASKS, kitchen_metrics
-from lerobot_policy_msci.envs.kitchen_expert import KitchenIKExpert
+from lerobot_policy_msci.envs.record_demos import run_kitchen_expert
 
 sys.path.insert(0, str(Path(__file__).parent))
 from report import bar_chart, header_lines, write_results  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
-
-
-def kitchen_episode(env, seed: int, order: list[str]) -> dict:
-    env.reset(seed=seed)
-    expert = KitchenIKExpert(order)
-    steps, info = 0, {"completed": []}
-    while True:
-        _, _, terminated, truncated, info = env.step(expert.act(env.unwrapped.kitchen))
-        steps += 1
-        if terminated or truncated:
-            return {"seed": seed, "order": order, "completed": list(info["completed"]), "steps": steps}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(args.seed)
     episodes, start = [], time.perf_counter()
     for seed in tqdm(range(args.seed, args.seed + args.episodes), desc="kitchen expert", unit="episode"):
-        episodes.append(kitchen_episode(env, seed, [str(t) for t in rng.permutation(SUBTASKS)]))
+        frames, info = run_kitchen_expert(env, seed, rng)
+        episodes.append({"seed": seed, "order": info["order"], "completed": info["completed"], "steps": len(frames)})
     seconds = time.perf_counter() - start
     env.close()
 

@@ -44,20 +44,22 @@ KITCHEN_FEATURES = {
 }
 
 
-def run_kitchen_expert(env, seed: int, rng: np.random.Generator) -> tuple[list[dict], bool]:
-    """One expert episode with a random subtask order; returns its frames and whether all four were done."""
+def run_kitchen_expert(env, seed: int, rng: np.random.Generator) -> tuple[list[dict], dict]:
+    """One expert episode with a subtask order drawn from ``rng``; returns its frames and the final info
+    (``is_success``, ``completed``) with the ``order`` added."""
     from .kitchen_expert import KitchenIKExpert
 
     obs, _ = env.reset(seed=seed)
-    expert = KitchenIKExpert(list(rng.permutation(SUBTASKS)))
-    frames, info = [], {"is_success": False}
+    order = [str(task) for task in rng.permutation(SUBTASKS)]
+    expert = KitchenIKExpert(order)
+    frames = []
     while True:
         action = expert.act(env.unwrapped.kitchen).astype(np.float32)
         frames.append({"observation.state": obs["agent_pos"].copy(),
                        "observation.environment_state": obs["environment_state"].copy(), "action": action})
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
-            return frames, bool(info["is_success"])
+            return frames, {**info, "order": order}
 
 
 def record_kitchen(root: Path, repo_id: str, episodes: int, seed: int = 0, episode_length: int = 450,
@@ -76,8 +78,8 @@ def record_kitchen(root: Path, repo_id: str, episodes: int, seed: int = 0, episo
     start = time.perf_counter()
     with tqdm(range(seed, seed + episodes), desc="kitchen expert", unit="episode") as bar:
         for episode_seed in bar:
-            frames, success = run_kitchen_expert(env, episode_seed, rng)
-            if success:
+            frames, info = run_kitchen_expert(env, episode_seed, rng)
+            if info["is_success"]:
                 for frame in frames:
                     dataset.add_frame({**frame, "task": TASK_DESCRIPTION})
                 dataset.save_episode()
