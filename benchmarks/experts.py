@@ -1,6 +1,6 @@
 """Scripted experts' success rates on many seeded episodes (the suite checks only a few).
 
-    python benchmarks/experts.py                 # Kitchen, 50 episodes from seed 1000
+    python benchmarks/experts.py                 # Kitchen and PushT, 50 episodes each from seed 1000
     python benchmarks/experts.py --smoke         # seconds; what the test suite runs
 """
 
@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from lerobot_policy_msci.envs import KITCHEN_GYM_ID
 from lerobot_policy_msci.envs.kitchen import SUBTASKS, kitchen_metrics
-from lerobot_policy_msci.envs.record_demos import run_kitchen_expert
+from lerobot_policy_msci.envs.record_demos import run_kitchen_expert, run_pusht_expert
 
 sys.path.insert(0, str(Path(__file__).parent))
 from report import bar_chart, header_lines, write_results  # noqa: E402
@@ -46,6 +46,23 @@ def main(argv: list[str] | None = None) -> int:
     seconds = time.perf_counter() - start
     env.close()
 
+    import gym_pusht  # noqa: F401  (registers gym_pusht/PushT-v0)
+
+    from lerobot.envs.configs import PushtEnv
+
+    pusht_cfg = PushtEnv(obs_type="environment_state_agent_pos",
+                         episode_length=args.episode_length if args.smoke else 300)
+    pusht = gym.make(pusht_cfg.gym_id, disable_env_checker=True, **pusht_cfg.gym_kwargs)
+    pusht_rng = np.random.default_rng(args.seed)
+    pusht_episodes = []
+    for seed in tqdm(range(args.seed, args.seed + args.episodes), desc="pusht planner", unit="episode"):
+        frames, info = run_pusht_expert(pusht, seed, pusht_rng)
+        pusht_episodes.append({"seed": seed, "success": bool(info["is_success"]), "max_coverage": info["max_coverage"],
+                               "steps": len(frames)})
+    pusht.close()
+    pusht_success = float(np.mean([e["success"] for e in pusht_episodes]))
+    pusht_coverage = float(np.mean([e["max_coverage"] for e in pusht_episodes]))
+
     per_subtask = {t: float(np.mean([t in e["completed"] for e in episodes])) for t in SUBTASKS}
     p = kitchen_metrics([len(e["completed"]) for e in episodes])
     command = "python benchmarks/experts.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -53,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
         f"budget: Kitchen, {args.episodes} episodes, seeds {args.seed}..{args.seed + args.episodes - 1}, random "
         f"subtask order per episode, start noise 0.03 rad, {args.episode_length} steps; {seconds / args.episodes:.2f} "
         "s per episode",
+        f"budget: PushT, {args.episodes} episodes, seeds {args.seed}..{args.seed + args.episodes - 1}, state "
+        "observations (the planner reads the simulator, so the observation type does not matter), "
+        f"{pusht_cfg.episode_length} steps",
     ]) + [
         "| task | " + " | ".join(SUBTASKS) + " | p1 | p2 | p3 | p4 | mean steps |",
         "|---|" + "---|" * (len(SUBTASKS) + 5),
@@ -60,11 +80,18 @@ def main(argv: list[str] | None = None) -> int:
         + " | ".join(f"{p[f'p{k}']:.2f}" for k in range(1, 5)) + f" | {np.mean([e['steps'] for e in episodes]):.0f} |",
         "",
         "Per-subtask columns: the fraction of episodes in which that subtask was completed. The kettle is lifted by",
-        "its handle, not pushed. Per-episode orders and results are in the JSON file beside this one.",
-        "PushT's expert is not in this file yet.",
+        "its handle, not pushed.",
+        "",
+        "| task | success (coverage > 0.95) | mean max coverage | mean steps |",
+        "|---|---|---|---|",
+        f"| PushT (sampling planner, LeRobot's pusht env) | {pusht_success:.2f} | {pusht_coverage:.3f} | "
+        f"{np.mean([e['steps'] for e in pusht_episodes]):.0f} |",
+        "",
+        "Per-episode results are in the JSON file beside this one.",
     ]
-    write_results(out, lines, {"command": command, "kitchen_episodes": episodes})
-    bar_chart({**per_subtask, **p}, None, "fraction of episodes", "Kitchen IK expert", out.with_suffix(".png"))
+    write_results(out, lines, {"command": command, "kitchen_episodes": episodes, "pusht_episodes": pusht_episodes})
+    bar_chart({**per_subtask, **p, "PushT success": pusht_success}, None, "fraction of episodes",
+              "Scripted experts", out.with_suffix(".png"))
     return 0
 
 

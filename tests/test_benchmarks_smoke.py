@@ -60,6 +60,8 @@ def test_experts_smoke_writes_a_table(tmp_path):
 
     out = tmp_path / "experts.md"
     assert experts.main(["--smoke", "--out", str(out)]) == 0
-    assert "| Franka Kitchen (IK expert) |" in out.read_text()
-    episodes = json.loads(out.with_suffix(".json").read_text())["kitchen_episodes"]
-    assert len(episodes) == 1 and episodes[0]["steps"] == 30
+    text = out.read_text()
+    assert "| Franka Kitchen (IK expert) |" in text and "| PushT (sampling planner" in text
+    raw = json.loads(out.with_suffix(".json").read_text())
+    assert len(raw["kitchen_episodes"]) == 1 and raw["kitchen_episodes"][0]["steps"] == 30
+    assert len(raw["pusht_episodes"]) == 1

@@ -1,6 +1,7 @@
 """Record scripted-expert demonstrations of a simulated task as a LeRobotDataset (v3).
 
     msci-record-demos --task kitchen --episodes 50 --root outputs/kitchen_demos
+    msci-record-demos --task pusht --episodes 100 --root outputs/pusht_demos      # LeRobot's pusht env type
 
 Runs the expert for N episodes from seeds seed..seed+N-1, keeps the successful ones, and writes a
 dataset whose features are what the task's env type gives the policy at evaluation time, so that
@@ -91,20 +92,100 @@ def record_kitchen(root: Path, repo_id: str, episodes: int, seed: int = 0, episo
     return RecordingSummary(episodes, kept, frames_written, time.perf_counter() - start)
 
 
+PUSHT_TASK = "push the T-shaped block onto the target"
+
+
+def pusht_features(obs_type: str, image_shape: tuple[int, int, int]) -> dict:
+    """The dataset features that LeRobot's ``pusht`` env type gives a policy for ``obs_type``."""
+    features = {
+        "observation.state": {"dtype": "float32", "shape": (2,), "names": ["x", "y"]},
+        "action": {"dtype": "float32", "shape": (2,), "names": ["x", "y"]},
+    }
+    if obs_type == "pixels_agent_pos":
+        features["observation.image"] = {"dtype": "image", "shape": image_shape, "names": ["height", "width", "channels"]}
+    elif obs_type == "environment_state_agent_pos":
+        features["observation.environment_state"] = {"dtype": "float32", "shape": (16,),
+                                                     "names": [f"keypoint_{i // 2}_{'xy'[i % 2]}" for i in range(16)]}
+    else:
+        raise ValueError(f"obs_type must be pixels_agent_pos or environment_state_agent_pos, got {obs_type!r}")
+    return features
+
+
+def run_pusht_expert(env, seed: int, rng: np.random.Generator) -> tuple[list[dict], dict]:
+    """One planner episode; returns its frames (LeRobot feature names) and the final info with the
+    episode's ``max_coverage`` added."""
+    from .pusht_expert import PushTPlannerExpert
+
+    obs, _ = env.reset(seed=seed)
+    expert = PushTPlannerExpert(rng)
+    frames, max_coverage = [], 0.0
+    while True:
+        action = expert.act(env)
+        frame = {"observation.state": np.asarray(obs["agent_pos"], np.float32), "action": action}
+        if "pixels" in obs:
+            frame["observation.image"] = obs["pixels"].copy()
+        if "environment_state" in obs:
+            frame["observation.environment_state"] = np.asarray(obs["environment_state"], np.float32)
+        frames.append(frame)
+        obs, _, terminated, truncated, info = env.step(action)
+        max_coverage = max(max_coverage, float(info["coverage"]))
+        if terminated or truncated:
+            return frames, {**info, "max_coverage": max_coverage}
+
+
+def record_pusht(root: Path, repo_id: str, episodes: int, seed: int = 0, obs_type: str = "pixels_agent_pos",
+                 episode_length: int = 300) -> RecordingSummary:
+    """Demos for LeRobot's built-in ``pusht`` env type, made exactly as ``lerobot-eval`` makes that env."""
+    import gymnasium as gym
+    import gym_pusht  # noqa: F401  (registers gym_pusht/PushT-v0)
+
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.envs.configs import PushtEnv
+
+    cfg = PushtEnv(obs_type=obs_type, episode_length=episode_length)
+    env = gym.make(cfg.gym_id, disable_env_checker=cfg.disable_env_checker, **cfg.gym_kwargs)
+    first, _ = env.reset(seed=seed)
+    image_shape = tuple(first["pixels"].shape) if "pixels" in first else (0, 0, 0)
+    dataset = LeRobotDataset.create(repo_id=repo_id, fps=cfg.fps, features=pusht_features(obs_type, image_shape),
+                                    root=root, robot_type="pusht", use_videos=False)
+    rng = np.random.default_rng(seed)
+    kept = frames_written = 0
+    start = time.perf_counter()
+    with tqdm(range(seed, seed + episodes), desc="pusht planner", unit="episode") as bar:
+        for episode_seed in bar:
+            frames, info = run_pusht_expert(env, episode_seed, rng)
+            if info["is_success"]:
+                for frame in frames:
+                    dataset.add_frame({**frame, "task": PUSHT_TASK})
+                dataset.save_episode()
+                kept += 1
+                frames_written += len(frames)
+            bar.set_postfix(kept=kept)
+    dataset.finalize()
+    env.close()
+    return RecordingSummary(episodes, kept, frames_written, time.perf_counter() - start)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--task", choices=["kitchen"], default="kitchen")
+    parser.add_argument("--task", choices=["kitchen", "pusht"], default="kitchen")
     parser.add_argument("--episodes", type=int, default=50, help="expert episodes to run (failed ones are dropped)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     parser.add_argument("--root", type=Path, required=True, help="dataset folder to create (must not exist)")
     parser.add_argument("--repo-id", default=None, help="dataset repo id (default local/msci_<task>)")
-    parser.add_argument("--episode-length", type=int, default=450)
-    parser.add_argument("--start-noise-rad", type=float, default=0.03)
+    parser.add_argument("--episode-length", type=int, default=None, help="default 450 (kitchen), 300 (pusht)")
+    parser.add_argument("--start-noise-rad", type=float, default=0.03, help="kitchen only")
+    parser.add_argument("--obs-type", default="pixels_agent_pos",
+                        choices=["pixels_agent_pos", "environment_state_agent_pos"], help="pusht only")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
-    summary = record_kitchen(args.root, args.repo_id or f"local/msci_{args.task}", args.episodes, args.seed,
-                             args.episode_length, args.start_noise_rad)
+    repo_id = args.repo_id or f"local/msci_{args.task}"
+    if args.task == "kitchen":
+        summary = record_kitchen(args.root, repo_id, args.episodes, args.seed, args.episode_length or 450,
+                                 args.start_noise_rad)
+    else:
+        summary = record_pusht(args.root, repo_id, args.episodes, args.seed, args.obs_type, args.episode_length or 300)
     print(summary)
     return 0 if summary.kept else 1
 

@@ -1,0 +1,71 @@
+"""PushT: the planner expert's demos for LeRobot's built-in pusht env type, and lerobot-eval on it."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lerobot_policy_msci.envs.record_demos import pusht_features, record_pusht
+from test_train_cli import SMALL
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pusht") / "demos"
+    return root, record_pusht(root, "local/msci_pusht", episodes=2, seed=0)
+
+
+def test_planner_succeeds_on_fixed_seeds(demos):
+    """Stated rate: the planner succeeds (coverage > 0.95) on seeds 0 and 1 (benchmarks/experts.py
+    measures more episodes)."""
+    _, summary = demos
+    assert summary.kept == summary.attempted == 2, summary
+
+
+def test_dataset_matches_the_pusht_env_type(demos):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root, summary = demos
+    dataset = LeRobotDataset("local/msci_pusht", root=root)
+    assert dataset.fps == 10 and dataset.meta.total_frames == summary.frames
+    item = dataset[0]
+    assert item["observation.image"].shape == (3, 96, 96)
+    assert item["observation.state"].shape == (2,) and item["action"].shape == (2,)
+    actions = np.stack([dataset[i]["action"].numpy() for i in range(0, len(dataset), 10)])
+    assert actions.min() >= 0 and actions.max() <= 512  # targets in the arena's pixels
+
+
+def test_pusht_features_for_the_state_variant():
+    features = pusht_features("environment_state_agent_pos", (0, 0, 0))
+    assert features["observation.environment_state"]["shape"] == (16,) and "observation.image" not in features
+    with pytest.raises(ValueError, match="obs_type must be"):
+        pusht_features("pixels", (96, 96, 3))
+
+
+def test_lerobot_eval_runs_a_trained_msci_on_pusht(demos, tmp_path):
+    root, _ = demos
+    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(tmp_path / "home"))
+
+    def run(name, args):
+        proc = subprocess.run([str(BIN / name), *args], cwd=tmp_path, env=env, capture_output=True, text=True,
+                              timeout=600)
+        assert proc.returncode == 0, (proc.stdout + proc.stderr)[-5000:]
+
+    run("lerobot-train", ["--dataset.repo_id=local/msci_pusht", f"--dataset.root={root}", "--policy.type=msci",
+                          "--policy.push_to_hub=false", "--policy.device=cpu", *SMALL, "--steps=3", "--batch_size=4",
+                          "--save_freq=3", "--log_freq=1", "--num_workers=0", "--wandb.enable=false",
+                          f"--output_dir={tmp_path / 'train'}"])
+    policy = tmp_path / "train" / "checkpoints" / "last" / "pretrained_model"
+    # Async vector envs start forkserver workers that never import gym_pusht (LeRobot 0.6.1), so the
+    # batched pusht eval runs synchronously.
+    run("lerobot-eval", [f"--policy.path={policy}", "--env.type=pusht", "--env.episode_length=10",
+                         "--eval.n_episodes=2", "--eval.batch_size=2", "--eval.use_async_envs=false", "--policy.device=cpu",
+                         f"--output_dir={tmp_path / 'eval'}"])
+    eval_info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert eval_info["overall"]["n_episodes"] == 2
