@@ -4,6 +4,7 @@ import json
 import math
 import os
 import re
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -19,18 +20,30 @@ BIN = Path(sys.executable).parent
 HERE = Path(__file__).parent
 
 
-def _accelerate_launch(args, cwd, port, env=None):
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _accelerate_launch(args, cwd, env=None):
     """Two CPU processes: accelerate's multi-process launcher (torch.distributed.run underneath); with the
     policy on CPU, LeRobot's Accelerator(cpu=True) then trains with DDP over gloo."""
     cmd = [str(BIN / "accelerate"), "launch", "--multi_gpu", "--num_processes", "2", "--num_machines", "1",
-           "--mixed_precision", "no", "--dynamo_backend", "no", "--main_process_port", str(port), *args]
-    proc = subprocess.run(cmd, cwd=cwd, env=dict(os.environ, **(env or {})), capture_output=True, text=True, timeout=600)
+           "--mixed_precision", "no", "--dynamo_backend", "no", "--main_process_port", str(_free_port()), *args]
+    try:
+        proc = subprocess.run(cmd, cwd=cwd, env=dict(os.environ, **(env or {})), capture_output=True, text=True,
+                              timeout=300)
+    except subprocess.TimeoutExpired as timeout:
+        # Show what the processes printed before they hung, so that a hang can be diagnosed.
+        output = (timeout.stdout or b"").decode(errors="replace") + (timeout.stderr or b"").decode(errors="replace")
+        raise AssertionError(f"two-process run hung for {timeout.timeout} s; its output ended with:\n{output[-5000:]}")
     assert proc.returncode == 0, (proc.stdout + proc.stderr)[-5000:]
     return proc.stdout + proc.stderr
 
 
 def test_aga_under_ddp_matches_one_process_on_the_global_batch(tmp_path):
-    _accelerate_launch([str(HERE / "distributed_aga_check.py"), str(tmp_path / "rank_RANK.json")], tmp_path, 29611)
+    _accelerate_launch([str(HERE / "distributed_aga_check.py"), str(tmp_path / "rank_RANK.json")], tmp_path)
     ranks = [json.loads((tmp_path / f"rank_{r}.json").read_text()) for r in (0, 1)]
     assert all(r["world"] == 2 for r in ranks)
     for rank in ranks:
@@ -39,8 +52,9 @@ def test_aga_under_ddp_matches_one_process_on_the_global_batch(tmp_path):
             # DDP's synchronised gradient is the single-process gradient on the whole batch...
             assert step["grad_error"] < 1e-6, step
             # ...and α is the same on both processes and equal to the single-process α.
+            # (Without the all-reduce they differ by about 1e-2; summation order may differ in the last bits.)
             (a0, c0), (a1, c1) = step["alphas_all_ranks"]
-            assert a0 == a1 and c0 == c1, step
+            assert a0 == pytest.approx(a1, abs=1e-9) and c0 == pytest.approx(c1, abs=1e-9), step
             assert step["alpha1"] == pytest.approx(step["ref_alpha1"], abs=1e-6)
             branches.add(step["branch_pcgrad"])
         assert branches == {0.0, 1.0}  # both PCGrad and the closed form were exercised
@@ -52,7 +66,7 @@ def test_lerobot_train_with_two_processes(state_image_dataset, tmp_path):
                      f"--dataset.root={state_image_dataset.root}", "--policy.type=msci", "--policy.push_to_hub=false",
                      "--policy.device=cpu", "--policy.aga_n_start=4", *SMALL, "--steps=8", "--batch_size=4",
                      "--save_freq=8", "--log_freq=4", "--num_workers=0", "--wandb.enable=false", f"--output_dir={out}"],
-                    tmp_path, 29612, env={"HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(tmp_path / "home")})
+                    tmp_path, env={"HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(tmp_path / "home")})
     assert "Effective batch size: 4 x 2 = 8" in log
     for name in AGA_METRICS:
         assert re.search(rf"\b{name}:-?[0-9]", log), name
