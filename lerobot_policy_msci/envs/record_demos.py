@@ -74,15 +74,21 @@ def record_kitchen(root: Path, repo_id: str, episodes: int, seed: int = 0, episo
     env = gym.make(KITCHEN_GYM_ID, max_episode_steps=episode_length, start_noise_rad=start_noise_rad)
     dataset = LeRobotDataset.create(repo_id=repo_id, fps=12, features=KITCHEN_FEATURES, root=root,
                                     robot_type="franka_kitchen", use_videos=False)
+    return _record_successes(env, dataset, run_kitchen_expert, episodes, seed, TASK_DESCRIPTION, "kitchen expert")
+
+
+def _record_successes(env, dataset, run_expert, episodes: int, seed: int, task: str, desc: str) -> RecordingSummary:
+    """Run ``run_expert(env, seed, rng)`` from seeds seed..seed+episodes-1 and save the successful
+    episodes to ``dataset``, which is finalized; the env is closed."""
     rng = np.random.default_rng(seed)
     kept = frames_written = 0
     start = time.perf_counter()
-    with tqdm(range(seed, seed + episodes), desc="kitchen expert", unit="episode") as bar:
+    with tqdm(range(seed, seed + episodes), desc=desc, unit="episode") as bar:
         for episode_seed in bar:
-            frames, info = run_kitchen_expert(env, episode_seed, rng)
+            frames, info = run_expert(env, episode_seed, rng)
             if info["is_success"]:
                 for frame in frames:
-                    dataset.add_frame({**frame, "task": TASK_DESCRIPTION})
+                    dataset.add_frame({**frame, "task": task})
                 dataset.save_episode()
                 kept += 1
                 frames_written += len(frames)
@@ -148,22 +154,7 @@ def record_pusht(root: Path, repo_id: str, episodes: int, seed: int = 0, obs_typ
     image_shape = tuple(first["pixels"].shape) if "pixels" in first else (0, 0, 0)
     dataset = LeRobotDataset.create(repo_id=repo_id, fps=cfg.fps, features=pusht_features(obs_type, image_shape),
                                     root=root, robot_type="pusht", use_videos=False)
-    rng = np.random.default_rng(seed)
-    kept = frames_written = 0
-    start = time.perf_counter()
-    with tqdm(range(seed, seed + episodes), desc="pusht planner", unit="episode") as bar:
-        for episode_seed in bar:
-            frames, info = run_pusht_expert(env, episode_seed, rng)
-            if info["is_success"]:
-                for frame in frames:
-                    dataset.add_frame({**frame, "task": PUSHT_TASK})
-                dataset.save_episode()
-                kept += 1
-                frames_written += len(frames)
-            bar.set_postfix(kept=kept)
-    dataset.finalize()
-    env.close()
-    return RecordingSummary(episodes, kept, frames_written, time.perf_counter() - start)
+    return _record_successes(env, dataset, run_pusht_expert, episodes, seed, PUSHT_TASK, "pusht planner")
 
 
 def main(argv: list[str] | None = None) -> int:
