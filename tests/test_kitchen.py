@@ -2,9 +2,7 @@
 
 import json
 import os
-import subprocess
-import sys
-from pathlib import Path
+from functools import partial
 
 import gymnasium as gym
 import numpy as np
@@ -15,9 +13,9 @@ from lerobot_policy_msci.envs import KITCHEN_GYM_ID
 from lerobot_policy_msci.envs.configs import MsciKitchenEnvConfig
 from lerobot_policy_msci.envs.kitchen import MsciKitchenEnv, kitchen_metrics, kitchen_metrics_from_eval_info
 from lerobot_policy_msci.envs.record_demos import KITCHEN_FEATURES, record_kitchen
+from cli import run_cli
 from test_train_cli import SMALL
 
-BIN = Path(sys.executable).parent
 
 
 @pytest.fixture(scope="module")
@@ -100,12 +98,8 @@ def test_recorded_dataset_has_the_env_features(demos):
 def test_lerobot_eval_runs_a_trained_msci_on_kitchen(demos, tmp_path):
     root, _ = demos
     env = dict(os.environ, HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(tmp_path / "home"), MUJOCO_GL="egl")
+    run = partial(run_cli, cwd=tmp_path, env=env)
 
-    def run(name, args):
-        proc = subprocess.run([str(BIN / name), *args], cwd=tmp_path, env=env, capture_output=True, text=True,
-                              timeout=600)
-        assert proc.returncode == 0, (proc.stdout + proc.stderr)[-5000:]
-        return proc.stdout + proc.stderr
 
     run("lerobot-train", ["--dataset.repo_id=local/msci_kitchen", f"--dataset.root={root}", "--policy.type=msci",
                           "--policy.push_to_hub=false", "--policy.device=cpu", *SMALL, "--steps=4", "--batch_size=8",

@@ -2,17 +2,15 @@
 
 import json
 import os
-import subprocess
-import sys
-from pathlib import Path
+from functools import partial
 
 import numpy as np
 import pytest
 
 from lerobot_policy_msci.envs.record_demos import pusht_features, record_pusht
+from cli import run_cli
 from test_train_cli import SMALL
 
-BIN = Path(sys.executable).parent
 
 
 @pytest.fixture(scope="module")
@@ -51,11 +49,8 @@ def test_pusht_features_for_the_state_variant():
 def test_lerobot_eval_runs_a_trained_msci_on_pusht(demos, tmp_path):
     root, _ = demos
     env = dict(os.environ, HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(tmp_path / "home"))
+    run = partial(run_cli, cwd=tmp_path, env=env)
 
-    def run(name, args):
-        proc = subprocess.run([str(BIN / name), *args], cwd=tmp_path, env=env, capture_output=True, text=True,
-                              timeout=600)
-        assert proc.returncode == 0, (proc.stdout + proc.stderr)[-5000:]
 
     run("lerobot-train", ["--dataset.repo_id=local/msci_pusht", f"--dataset.root={root}", "--policy.type=msci",
                           "--policy.push_to_hub=false", "--policy.device=cpu", *SMALL, "--steps=3", "--batch_size=4",

@@ -3,9 +3,6 @@ lerobot-record -> lerobot-replay -> lerobot-train -> lerobot-rollout."""
 
 import json
 import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,9 +11,9 @@ from lerobot.robots.utils import make_robot_from_config
 from lerobot.teleoperators.utils import make_teleoperator_from_config
 from lerobot_policy_msci.sim_arm import MsciScriptedLeaderConfig, MsciSimArm, MsciSimArmConfig, MujocoCameraConfig
 from lerobot_policy_msci.sim_arm.scene import JOINT_RANGES, JOINTS
+from cli import run_cli
 from test_train_cli import SMALL
 
-BIN = Path(sys.executable).parent
 FPS = 10
 CAMERAS = "{front: {type: msci_mujoco, width: 64, height: 48, fps: 10}}"
 # The robot and teleop flags; a real SO-101 swaps exactly these (see the README, "On a real arm").
@@ -85,31 +82,24 @@ def test_bad_actions_and_configs_are_named():
         MujocoCameraConfig(fps=10, width=0, height=8)
 
 
-def _cli(name, args, cwd, env):
-    proc = subprocess.run([str(BIN / name), *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
-    log = proc.stdout + proc.stderr
-    assert proc.returncode == 0, f"{name} failed:\n{log[-5000:]}"
-    return log
-
-
 @pytest.fixture(scope="module")
 def workflow(tmp_path_factory):
     work = tmp_path_factory.mktemp("sim_arm")
     env = dict(os.environ, HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(work / "home"), MUJOCO_GL="egl")
     dataset = ["--dataset.repo_id=local/sim_arm_demo", f"--dataset.root={work / 'data'}"]
-    logs = {"record": _cli("lerobot-record", [*ROBOT, *SAFETY, *TELEOP, *dataset, "--dataset.num_episodes=2",
+    logs = {"record": run_cli("lerobot-record", [*ROBOT, *SAFETY, *TELEOP, *dataset, "--dataset.num_episodes=2",
                                               "--dataset.episode_time_s=3", "--dataset.reset_time_s=0",
                                               f"--dataset.fps={FPS}", "--dataset.single_task=reach the cube",
                                               "--dataset.push_to_hub=false", "--display_data=false",
                                               "--play_sounds=false"], work, env)}
-    logs["replay"] = _cli("lerobot-replay", [*ROBOT, f"--robot.action_log_path={work / 'replay.jsonl'}", *dataset,
+    logs["replay"] = run_cli("lerobot-replay", [*ROBOT, f"--robot.action_log_path={work / 'replay.jsonl'}", *dataset,
                                              "--dataset.episode=1", "--play_sounds=false"], work, env)
-    logs["train"] = _cli("lerobot-train", [*dataset, "--policy.type=msci", "--policy.push_to_hub=false",
+    logs["train"] = run_cli("lerobot-train", [*dataset, "--policy.type=msci", "--policy.push_to_hub=false",
                                            "--policy.device=cpu", *SMALL, "--steps=6", "--batch_size=4",
                                            "--save_freq=6", "--log_freq=3", "--num_workers=0", "--wandb.enable=false",
                                            f"--output_dir={work / 'train'}"], work, env)
     policy = work / "train" / "checkpoints" / "last" / "pretrained_model"
-    logs["rollout"] = _cli("lerobot-rollout", ["--strategy.type=base", f"--policy.path={policy}", *ROBOT, *SAFETY,
+    logs["rollout"] = run_cli("lerobot-rollout", ["--strategy.type=base", f"--policy.path={policy}", *ROBOT, *SAFETY,
                                                f"--robot.action_log_path={work / 'rollout.jsonl'}",
                                                "--task=reach the cube", "--duration=3", f"--fps={FPS}",
                                                "--play_sounds=false"], work, env)
