@@ -11,6 +11,9 @@ from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
 from .aga import GRADIENT_MODES
 from .shortcut import CONSISTENCY_SCHEDULES
 
+# "msci" is the method; the other two are the baselines it is compared with, on the same network.
+TRAINING_OBJECTIVES = ("msci", "flow_matching")
+
 @PreTrainedConfig.register_subclass("msci")
 @dataclass
 class MsciConfig(PreTrainedConfig):
@@ -56,6 +59,10 @@ class MsciConfig(PreTrainedConfig):
         mlp_ratio: MLP width of each DiT block, as a multiple of hidden_dim.
         dropout: Dropout in UDiT1d and in the fusion transformer.
 
+        training_objective: What the velocity network is trained on. "msci" (the method: flow matching
+            plus the multi-step consistency loss) or "flow_matching" (plain flow matching on the whole
+            batch, sampled with d = 0 at every Euler step; the no-consistency baseline). The baseline
+            needs use_aga=False (it has one loss).
         num_step_levels: Step sizes for the consistency targets are d = 2^-i for i up to this number
             (7 means d down to 1/128, as in the Shortcut model).
         consistency_fraction: Fraction of each batch that is used for the multi-step consistency loss;
@@ -82,7 +89,8 @@ class MsciConfig(PreTrainedConfig):
         codebook_size: Size of the Gaussian codebook prior that noise for the consistency targets and
             for inference is drawn from. 0 means plain Gaussian noise.
         codebook_seed: Seed of the codebook. The codebook itself is saved with the weights.
-        num_inference_steps: Euler steps at inference, each conditioned on d = 1/N. 1 is one-step (1 NFE).
+        num_inference_steps: Euler steps at inference, each conditioned on d = 1/N (on d = 0 for the
+            "flow_matching" objective). 1 is one-step (1 NFE).
 
         do_mask_loss_for_padding: Leave copy-padded actions past the episode end out of the losses.
         on_nonfinite_batch: What a training batch with NaN or inf (or non-finite losses) does: "raise" stops
@@ -125,6 +133,7 @@ class MsciConfig(PreTrainedConfig):
     dropout: float = 0.0
 
     # Shortcut schedule and multi-step consistency.
+    training_objective: str = "msci"
     num_step_levels: int = 7
     consistency_fraction: float = 0.25
     consistency_schedule: str = "4-8-2"
@@ -191,6 +200,11 @@ class MsciConfig(PreTrainedConfig):
         _require(self.mlp_ratio > 0, "mlp_ratio", "> 0", self.mlp_ratio)
         _require(0.0 <= self.dropout < 1.0, "dropout", "in [0, 1)", self.dropout)
 
+        _require(self.training_objective in TRAINING_OBJECTIVES, "training_objective",
+                 f"one of {list(TRAINING_OBJECTIVES)}", self.training_objective)
+        _require(self.training_objective == "msci" or not self.use_aga, "use_aga",
+                 f"False with training_objective={self.training_objective!r} (AGA combines two losses; it has one)",
+                 self.use_aga)
         _require(self.consistency_schedule in CONSISTENCY_SCHEDULES, "consistency_schedule",
                  f"one of {list(CONSISTENCY_SCHEDULES)}", self.consistency_schedule)
         max_k = max(CONSISTENCY_SCHEDULES[self.consistency_schedule])

@@ -28,7 +28,14 @@ from .distributed import on_any_process, process_rank
 from .codebook import GaussianCodebook
 from .configuration_msci import MsciConfig
 from .encoders import ObservationEncoder
-from .shortcut import consistency_step_count, euler_sample, interpolate, multi_step_targets, sample_consistency_times
+from .shortcut import (
+    consistency_step_count,
+    euler_sample,
+    flow_matching_sample,
+    interpolate,
+    multi_step_targets,
+    sample_consistency_times,
+)
 from .udit1d import UDiT1d
 
 ACTION_IS_PAD = "action_is_pad"
@@ -191,7 +198,8 @@ class MsciPolicy(PreTrainedPolicy):
     # ----------------------------------------------------------------------------- training
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
-        """Training loss: L_FM and L_MC, combined by AGA (or summed when ``use_aga`` is False)."""
+        """Training loss: L_FM and L_MC, combined by AGA (or summed when ``use_aga`` is False); or the
+        single loss of a baseline ``training_objective``."""
         observations = self._stacked_observations(batch, allow_extra=True)
         if ACTION not in batch:
             raise KeyError("msci: the training batch has no 'action'")
@@ -213,16 +221,18 @@ class MsciPolicy(PreTrainedPolicy):
         generator = self._training_generator()
         step_count = consistency_step_count(self.config.consistency_schedule, int(self.training_step),
                                             self.config.consistency_schedule_steps, generator)
-        loss_fm, loss_mc = self.model.compute_losses(observations, actions, step_count, action_is_pad, generator)
-        if on_any_process(not bool(torch.isfinite(loss_fm) and torch.isfinite(loss_mc)), actions.device):
-            return self._nonfinite_batch(f"the losses are not finite on at least one process "
-                                         f"(here L_FM={loss_fm.item()}, L_MC={loss_mc.item()})")
-        info = {"loss_fm": loss_fm.item(), "loss_mc": loss_mc.item(), "consistency_steps": float(step_count)}
+        losses = self.model.compute_losses(observations, actions, step_count, action_is_pad, generator)
+        if on_any_process(not all(bool(torch.isfinite(value)) for value in losses.values()), actions.device):
+            values = ", ".join(f"{name}={value.item()}" for name, value in losses.items())
+            return self._nonfinite_batch(f"the losses are not finite on at least one process (here {values})")
+        info = {name: value.item() for name, value in losses.items()}
+        if self.config.training_objective == "msci":
+            info["consistency_steps"] = float(step_count)
         if self.aga is not None and training:
-            loss, aga_stats = self.aga(loss_fm, loss_mc, self.get_optim_params())
+            loss, aga_stats = self.aga(losses["loss_fm"], losses["loss_mc"], self.get_optim_params())
             info.update(aga_stats)
         else:
-            loss = loss_fm + loss_mc
+            loss = sum(losses.values())
         if training:
             self.training_step += 1
         return loss, info
@@ -300,26 +310,40 @@ class MsciModel(nn.Module):
         expected = (batch_size, *self.codebook.sample_shape)
         if tuple(noise.shape) != expected:
             raise ValueError(f"noise: expected shape {expected}, got {tuple(noise.shape)}")
-        return euler_sample(lambda x, t, d: self.velocity(x, t, d, cond), noise.to(cond.dtype), num_steps)
+        if self.config.training_objective == "flow_matching":
+            # Trained at d = 0 only: every Euler step asks for the instantaneous velocity.
+            def velocity_fn(x, t, d):
+                return self.velocity(x, t, torch.zeros_like(d), cond)
+        else:
+            def velocity_fn(x, t, d):
+                return self.velocity(x, t, d, cond)
+        return euler_sample(velocity_fn, noise.to(cond.dtype), num_steps)
 
     def compute_losses(self, observations: dict[str, Tensor], actions: Tensor, step_count: int,
-                       action_is_pad: Tensor | None, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
-        """L_FM on the first part of the batch and L_MC on the rest (Algorithm 1). All noise is drawn from
-        ``generator`` (a CPU generator) when one is given."""
+                       action_is_pad: Tensor | None, generator: torch.Generator | None = None) -> dict[str, Tensor]:
+        """The named training losses of ``training_objective``: for "msci", L_FM on the first part of the
+        batch and L_MC on the rest (Algorithm 1). All noise is drawn from ``generator`` (a CPU generator)
+        when one is given."""
+        valid = None if action_is_pad is None else (~action_is_pad).to(actions.dtype)[..., None]
+        cond = self.obs_encoder(observations)
+        objective = self.config.training_objective
+        if objective == "flow_matching":
+            xt, t, target = flow_matching_sample(actions, generator)
+            pred = self.velocity(xt, t, torch.zeros_like(t), cond)
+            return {"loss_fm": _masked_mse(pred, target, valid)}
+        return self._msci_losses(cond, actions, step_count, valid, generator)
+
+    def _msci_losses(self, cond: Tensor, actions: Tensor, step_count: int, valid: Tensor | None,
+                     generator: torch.Generator | None) -> dict[str, Tensor]:
         batch_size = actions.shape[0]
         n_consistency = max(1, round(batch_size * self.config.consistency_fraction))
         n_flow = batch_size - n_consistency
         if n_flow < 1:
             raise ValueError(f"msci training needs a batch of at least 2 samples (one for each loss), got {batch_size}")
-        cond = self.obs_encoder(observations)
         device = actions.device
 
         # Flow matching at d = 0 on Gaussian noise.
-        x1_flow = actions[n_consistency:]
-        x0_flow = torch.randn(x1_flow.shape, generator=generator).to(device, x1_flow.dtype)
-        t_flow = torch.rand(n_flow, generator=generator).to(device)
-        xt_flow = interpolate(x0_flow, x1_flow, t_flow)
-        target_flow = x1_flow - x0_flow
+        xt_flow, t_flow, target_flow = flow_matching_sample(actions[n_consistency:], generator)
 
         # Multi-step consistency on codebook noise: k Euler steps of size d, targets for j·d, j = 2..k.
         x1_mc = actions[:n_consistency]
@@ -342,13 +366,12 @@ class MsciModel(nn.Module):
         )
         pred_flow, pred_mc = pred[:n_flow], pred[n_flow:].reshape(n_levels, n_consistency, *actions.shape[1:])
 
-        valid = None if action_is_pad is None else (~action_is_pad).to(actions.dtype)[..., None]
         loss_fm = _masked_mse(pred_flow, target_flow, None if valid is None else valid[n_consistency:])
         # Sum over j = 2..k, as in the paper's L_MC.
         loss_mc = sum(
             _masked_mse(pred_mc[j], targets[j], None if valid is None else valid[:n_consistency]) for j in range(n_levels)
         )
-        return loss_fm, loss_mc
+        return {"loss_fm": loss_fm, "loss_mc": loss_mc}
 
 
 def _masked_mse(pred: Tensor, target: Tensor, valid: Tensor | None) -> Tensor:
@@ -368,7 +391,7 @@ def msci_model_card(policy: MsciPolicy, dataset_repo_id: str | None, license: st
     repo_id = config.repo_id or "<user>/<policy>"
     all_tags = sorted(set(tags or []) | {"robotics", "lerobot", "msci", "lerobot_policy_msci"})
     n_params = sum(p.numel() for p in policy.parameters())
-    keys = ["n_obs_steps", "horizon", "n_action_steps", "num_inference_steps", "consistency_schedule",
+    keys = ["training_objective", "n_obs_steps", "horizon", "n_action_steps", "num_inference_steps", "consistency_schedule",
             "consistency_fraction", "use_aga", "aga_c_init", "aga_n_start", "codebook_size", "hidden_dim",
             "num_encoder_layers"]
     summary = json.dumps({k: getattr(config, k) for k in keys}, indent=2)

@@ -62,6 +62,14 @@ def interpolate(x0: Tensor, x1: Tensor, t: Tensor) -> Tensor:
     return (1.0 - tt) * x0 + tt * x1
 
 
+def flow_matching_sample(x1: Tensor, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor, Tensor]:
+    """A flow-matching training sample for data ``x1``: Gaussian noise x0 and t ~ U[0, 1) (drawn on the
+    CPU ``generator``, then moved to x1's device), giving (x_t, t, the velocity target x1 − x0)."""
+    x0 = torch.randn(x1.shape, generator=generator).to(x1.device, x1.dtype)
+    t = torch.rand(x1.shape[0], generator=generator).to(x1.device)
+    return interpolate(x0, x1, t), t, x1 - x0
+
+
 def sample_consistency_times(batch_size: int, step_count: int, num_step_levels: int,
                              generator: torch.Generator | None = None,
                              device: torch.device | str = "cpu") -> tuple[Tensor, Tensor]:

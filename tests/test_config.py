@@ -26,6 +26,8 @@ from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
         ("hidden_dim", 100, "hidden_dim must be divisible by num_heads=8"),
         ("crop_shape", (0, 10), "crop_shape must be a pair of positive integers"),
         ("ema_decay", 1.0, "ema_decay must be in \\(0, 1\\)"),
+        ("training_objective", "ddpm", "training_objective must be one of"),
+        ("training_objective", "flow_matching", "use_aga must be False with training_objective='flow_matching'"),
     ],
 )
 def test_invalid_values_are_rejected_with_the_field_name(field, value, message):

@@ -183,3 +183,25 @@ def test_tactile_images_get_their_own_resnet():
     assert explicit.model.obs_encoder.image_modalities[CAM] == "tactile"
     with pytest.raises(ValueError, match=r"tactile_feature_keys \['observation.images.gelsight'\] are not image"):
         MsciPolicy(MsciConfig(**kw, tactile_feature_keys=["observation.images.gelsight"]))
+
+
+def test_flow_matching_objective_has_one_loss_and_samples_at_step_size_zero():
+    policy = _policy(training_objective="flow_matching", use_aga=False)
+    loss, info = policy.forward(_train_batch(policy))
+    assert set(info) == {"loss_fm"} and loss.item() == pytest.approx(info["loss_fm"])
+    loss.backward()
+    assert policy.model.velocity.input_proj.weight.grad is not None
+    step_sizes = []
+    policy.model.velocity.register_forward_pre_hook(lambda module, args: step_sizes.append(args[2].clone()))
+    policy.eval().config.num_inference_steps = 3
+    policy.predict_action_chunk(_frame())
+    assert len(step_sizes) == 3 and all(torch.all(d == 0) for d in step_sizes)
+
+
+def test_msci_objective_conditions_each_euler_step_on_its_size():
+    policy = _policy().eval()
+    step_sizes = []
+    policy.model.velocity.register_forward_pre_hook(lambda module, args: step_sizes.append(args[2].clone()))
+    policy.config.num_inference_steps = 4
+    policy.predict_action_chunk(_frame())
+    assert [float(d[0]) for d in step_sizes] == [0.25] * 4

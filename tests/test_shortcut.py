@@ -11,6 +11,7 @@ from lerobot_policy_msci.shortcut import (
     CONSISTENCY_SCHEDULES,
     consistency_step_count,
     euler_sample,
+    flow_matching_sample,
     interpolate,
     multi_step_targets,
     sample_consistency_times,
@@ -139,3 +140,13 @@ def test_codebook_size_zero_is_plain_gaussian():
     x = book.sample(2000)
     assert x.shape == (2000, 4, 2)
     assert abs(x.mean().item()) < 0.05 and abs(x.std().item() - 1) < 0.05
+
+
+def test_flow_matching_sample_lies_on_the_path_and_targets_its_velocity():
+    x1 = torch.randn(5, 3, 2)
+    x_t, t, target = flow_matching_sample(x1, torch.Generator().manual_seed(0))
+    x0 = x1 - target
+    assert t.shape == (5,) and torch.all((t >= 0) & (t < 1))
+    assert torch.allclose(x_t, (1 - t[:, None, None]) * x0 + t[:, None, None] * x1, atol=1e-6)
+    again = flow_matching_sample(x1, torch.Generator().manual_seed(0))
+    assert all(torch.equal(a, b) for a, b in zip((x_t, t, target), again))
