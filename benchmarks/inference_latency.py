@@ -16,6 +16,7 @@ import math
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -59,16 +60,18 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[max(0, math.ceil(q * len(ordered)) - 1)]
 
 
-def measure(policy: MsciPolicy, camera, chunks: int) -> dict:
+def measure(policy, make_frame: Callable[[], dict], chunks: int) -> dict:
+    """Per-call select_action times of any LeRobot policy with an action queue, in ms: the calls that
+    generate a new chunk and the ones that pop the queue, after 3 warm-up chunks."""
     chunk_ms, queue_ms = [], []
     policy.reset()
     with torch.inference_mode():
         for _ in range(3):  # warm-up chunks
             for _ in range(policy.config.n_action_steps):
-                policy.select_action(frame(camera))
+                policy.select_action(make_frame())
         for _ in range(chunks):
             for call in range(policy.config.n_action_steps):
-                obs = frame(camera)
+                obs = make_frame()
                 start = time.perf_counter()
                 policy.select_action(obs)
                 elapsed = (time.perf_counter() - start) * 1000
@@ -98,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, (camera, nfe) in tqdm(configs.items(), desc="configurations"):
         policy = make_policy(camera, nfe, size)
         n_params[name] = sum(p.numel() for p in policy.parameters())
-        raw[name] = measure(policy, camera, args.chunks)
+        raw[name] = measure(policy, lambda: frame(camera), args.chunks)
         chunk = raw[name]["chunk_ms"]
         median, p95 = statistics.median(chunk), percentile(chunk, 0.95)
         rows.append((name, median, p95, raw[name]["amortised_ms"], p95 <= 1000 / CONTROL_HZ))

@@ -45,13 +45,15 @@ def _pyplot():
 
 
 def bar_chart(values: Mapping[str, float], errors: Mapping[str, float] | None, ylabel: str, title: str,
-              path: Path) -> None:
+              path: Path, log_y: bool = False) -> None:
     plt = _pyplot()
     names = list(values)
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(names)), 4))
     ax.bar(range(len(names)), [values[n] for n in names],
            yerr=[errors[n] for n in names] if errors else None, capsize=4)
-    ax.set_xticks(range(len(names)), names, rotation=15, ha="right")
+    ax.set_xticks(range(len(names)), names, rotation=30 if len(names) > 5 else 15, ha="right")
+    if log_y:
+        ax.set_yscale("log")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     fig.tight_layout()
@@ -59,16 +61,17 @@ def bar_chart(values: Mapping[str, float], errors: Mapping[str, float] | None, y
     plt.close(fig)
 
 
-def line_chart(xs: Sequence[float], series: Mapping[str, tuple[Sequence[float], Sequence[float]]], xlabel: str,
+def line_chart(series: Mapping[str, tuple[Sequence[float], Sequence[float], Sequence[float]]], xlabel: str,
                ylabel: str, title: str, path: Path, log_x: bool = False, ylim: tuple[float, float] | None = None) -> None:
-    """``series`` maps a label to (means, stds) over ``xs``."""
+    """``series`` maps a label to (xs, means, stds); each series has x values of its own."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
-    for label, (means, stds) in series.items():
+    all_xs = sorted({x for xs, _, _ in series.values() for x in xs})
+    for label, (xs, means, stds) in series.items():
         ax.errorbar(xs, means, yerr=stds, marker="o", capsize=3, label=label)
     if log_x:
         ax.set_xscale("log")
-        ax.set_xticks(list(xs), [str(x) for x in xs])
+        ax.set_xticks(all_xs, [str(x) for x in all_xs])
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     if ylim:

@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         "kept), are in the JSON file beside this one; the plot is the PNG beside it.",
     ]
     write_results(out, lines, {"command": command, "runs": raw})
-    line_chart(NFES, {m: ([by[n][0] for n in NFES], [by[n][1] for n in NFES]) for m, by in summary.items()},
+    line_chart({m: (NFES, [by[n][0] for n in NFES], [by[n][1] for n in NFES]) for m, by in summary.items()},
                "NFE (sampling steps)", f"hit rate (all actions within {TOLERANCE} of a mode)",
                "Toy bimodal chunks: one-step quality", out.with_suffix(".png"), log_x=True, ylim=(0, 1))
     return 0

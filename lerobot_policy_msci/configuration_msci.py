@@ -12,7 +12,7 @@ from .aga import GRADIENT_MODES
 from .shortcut import CONSISTENCY_SCHEDULES
 
 # "msci" is the method; the other two are the baselines it is compared with, on the same network.
-TRAINING_OBJECTIVES = ("msci", "flow_matching")
+TRAINING_OBJECTIVES = ("msci", "flow_matching", "meanflow")
 
 @PreTrainedConfig.register_subclass("msci")
 @dataclass
@@ -60,9 +60,11 @@ class MsciConfig(PreTrainedConfig):
         dropout: Dropout in UDiT1d and in the fusion transformer.
 
         training_objective: What the velocity network is trained on. "msci" (the method: flow matching
-            plus the multi-step consistency loss) or "flow_matching" (plain flow matching on the whole
-            batch, sampled with d = 0 at every Euler step; the no-consistency baseline). The baseline
-            needs use_aga=False (it has one loss).
+            plus the multi-step consistency loss), "flow_matching" (plain flow matching on the whole
+            batch, sampled with d = 0 at every Euler step; the no-consistency baseline) or "meanflow"
+            (MeanFlow's JVP-based average-velocity objective on the same network, with codebook noise;
+            the concurrent one-step baseline). The baselines need use_aga=False (they have one loss);
+            "meanflow" does not support do_mask_loss_for_padding.
         num_step_levels: Step sizes for the consistency targets are d = 2^-i for i up to this number
             (7 means d down to 1/128, as in the Shortcut model).
         consistency_fraction: Fraction of each batch that is used for the multi-step consistency loss;
@@ -205,6 +207,8 @@ class MsciConfig(PreTrainedConfig):
         _require(self.training_objective == "msci" or not self.use_aga, "use_aga",
                  f"False with training_objective={self.training_objective!r} (AGA combines two losses; it has one)",
                  self.use_aga)
+        _require(self.training_objective != "meanflow" or not self.do_mask_loss_for_padding,
+                 "do_mask_loss_for_padding", "False with training_objective='meanflow'", self.do_mask_loss_for_padding)
         _require(self.consistency_schedule in CONSISTENCY_SCHEDULES, "consistency_schedule",
                  f"one of {list(CONSISTENCY_SCHEDULES)}", self.consistency_schedule)
         max_k = max(CONSISTENCY_SCHEDULES[self.consistency_schedule])

@@ -28,6 +28,7 @@ from .distributed import on_any_process, process_rank
 from .codebook import GaussianCodebook
 from .configuration_msci import MsciConfig
 from .encoders import ObservationEncoder
+from .meanflow import meanflow_loss, sample_meanflow_times
 from .shortcut import (
     consistency_step_count,
     euler_sample,
@@ -331,6 +332,11 @@ class MsciModel(nn.Module):
             xt, t, target = flow_matching_sample(actions, generator)
             pred = self.velocity(xt, t, torch.zeros_like(t), cond)
             return {"loss_fm": _masked_mse(pred, target, valid)}
+        if objective == "meanflow":
+            # Codebook noise, as at inference: the one-step map is learned from the prior it is sampled from.
+            x0 = self.codebook.sample(actions.shape[0], generator).to(actions.dtype)
+            t, d = sample_meanflow_times(actions.shape[0], generator=generator, device=actions.device)
+            return {"loss_meanflow": meanflow_loss(lambda x, tt, dd: self.velocity(x, tt, dd, cond), x0, actions, t, d)}
         return self._msci_losses(cond, actions, step_count, valid, generator)
 
     def _msci_losses(self, cond: Tensor, actions: Tensor, step_count: int, valid: Tensor | None,

@@ -65,3 +65,21 @@ def test_experts_smoke_writes_a_table(tmp_path):
     raw = json.loads(out.with_suffix(".json").read_text())
     assert len(raw["kitchen_episodes"]) == 1 and raw["kitchen_episodes"][0]["steps"] == 30
     assert len(raw["pusht_episodes"]) == 1
+
+
+def test_side_by_side_smoke_trains_evaluates_and_tables_msci_and_diffusion(tmp_path):
+    """Records 2 Kitchen demos, trains msci and LeRobot's diffusion for 2 steps with lerobot-train, scores
+    each with lerobot-eval and times select_action: the whole runner, at a size that proves nothing."""
+    import side_by_side
+
+    out = tmp_path / "sbs.md"
+    assert side_by_side.main(["--smoke", "--work-dir", str(tmp_path / "work"), "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "| method | variant | p1 | p2 | p3 | p4 | new chunk median (ms) |" in text
+    assert "| msci | 1 NFE |" in text and "| diffusion | DDPM 100 |" in text
+    raw = json.loads(out.with_suffix(".json").read_text())
+    assert set(raw["eval"]) == {"msci/1 NFE/seed0", "diffusion/DDPM 100/seed0"}
+    assert all(r["n_episodes"] == 1 for r in raw["eval"].values())
+    assert raw["latency"]["msci/1 NFE"]["parameters"] < raw["latency"]["diffusion/DDPM 100"]["parameters"] * 2
+    for plot in ("sbs_success_vs_nfe.png", "sbs_latency.png"):
+        assert (tmp_path / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -28,6 +28,7 @@ from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
         ("ema_decay", 1.0, "ema_decay must be in \\(0, 1\\)"),
         ("training_objective", "ddpm", "training_objective must be one of"),
         ("training_objective", "flow_matching", "use_aga must be False with training_objective='flow_matching'"),
+        ("training_objective", "meanflow", "use_aga must be False with training_objective='meanflow'"),
     ],
 )
 def test_invalid_values_are_rejected_with_the_field_name(field, value, message):

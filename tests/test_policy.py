@@ -205,3 +205,14 @@ def test_msci_objective_conditions_each_euler_step_on_its_size():
     policy.config.num_inference_steps = 4
     policy.predict_action_chunk(_frame())
     assert [float(d[0]) for d in step_sizes] == [0.25] * 4
+
+
+def test_meanflow_objective_trains_the_average_velocity_and_samples_in_one_step():
+    policy = _policy(training_objective="meanflow", use_aga=False)
+    loss, info = policy.forward(_train_batch(policy))
+    assert set(info) == {"loss_meanflow"} and math.isfinite(info["loss_meanflow"])
+    loss.backward()
+    assert policy.model.velocity.input_proj.weight.grad is not None
+    assert policy.model.obs_encoder.parameters().__next__().grad is not None
+    policy.eval()
+    assert policy.predict_action_chunk(_frame()).shape == (1, policy.config.n_action_steps, 2)

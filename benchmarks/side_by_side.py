@@ -1,0 +1,431 @@
+"""msci against the policies users would pick instead, trained and evaluated side by side with the stock
+LeRobot CLIs, on the same demos and seeds.
+
+One runner; every method is a configuration (the `lerobot-train` arguments it adds, and the
+`lerobot-eval` variants of each checkpoint):
+
+    python benchmarks/side_by_side.py --task kitchen --suite main --seeds 0 1 2 --steps 4000 --eval-episodes 50
+    python benchmarks/side_by_side.py --task kitchen --suite ablations --seeds 0 1 2
+    python benchmarks/side_by_side.py --smoke        # a minute; what the test suite runs (2 methods, 2 steps)
+
+For each task it records the scripted expert's demos (`msci-record-demos`), then for each method and
+seed runs `lerobot-train`, then `lerobot-eval` once per variant (NFE, sampler) with the checkpoint, and
+times `select_action` on that checkpoint. Finished runs are reused, so an interrupted benchmark picks up
+where it stopped (`--fresh` starts over). Writes `benchmarks/results/side_by_side_<task>_<suite>.md`
+with the table, the raw numbers as JSON beside it, and PNG plots: success vs NFE and latency bars.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+sys.path.insert(0, str(Path(__file__).parent))
+from inference_latency import measure, percentile  # noqa: E402
+from report import bar_chart, header_lines, line_chart, write_results  # noqa: E402
+
+RESULTS = Path(__file__).parent / "results"
+BIN = Path(sys.executable).parent
+
+
+@dataclass(frozen=True)
+class EvalVariant:
+    """One way of running a trained checkpoint: a label, its network evaluations per chunk, and the
+    `lerobot-eval` overrides that select it."""
+
+    label: str
+    nfe: int
+    args: tuple[str, ...] = ()
+
+
+def nfe_variants(*nfes: int) -> tuple[EvalVariant, ...]:
+    return tuple(EvalVariant(f"{n} NFE", n, (f"--policy.num_inference_steps={n}",)) for n in nfes)
+
+
+@dataclass(frozen=True)
+class Method:
+    """A policy configuration: the `lerobot-train` arguments and the evaluation variants."""
+
+    train_args: tuple[str, ...]
+    variants: tuple[EvalVariant, ...]
+    description: str
+    family: str = "msci"  # "msci" methods get the shared msci sizing; "diffusion" its own
+
+
+# The msci network used for every method built on UDiT1d (about 2.0M parameters on Kitchen).
+MSCI_SIZE = ("--policy.type=msci", "--policy.hidden_dim=128", "--policy.num_heads=4", "--policy.obs_token_dim=128",
+             "--policy.fusion_num_layers=1")
+# LeRobot's diffusion U-Net scaled down from its 250M-parameter default to about 2.5M on Kitchen.
+DIFFUSION_SIZE = ("--policy.type=diffusion", "--policy.down_dims=[48,96,192]", "--policy.diffusion_step_embed_dim=64")
+
+MAIN_METHODS = {
+    "msci": Method((), nfe_variants(1, 2, 4, 10), "msci defaults: 4-8-2 consistency schedule, AGA"),
+    "shortcut": Method(("--policy.consistency_schedule=2", "--policy.use_aga=false"), nfe_variants(1, 2, 4, 10),
+                       "the paper's Shortcut baseline: 2-step consistency targets, losses summed"),
+    "flow_matching": Method(("--policy.training_objective=flow_matching", "--policy.use_aga=false"),
+                            nfe_variants(1, 10), "plain flow matching, no consistency loss, Euler at d = 0"),
+    "meanflow": Method(("--policy.training_objective=meanflow", "--policy.use_aga=false"), nfe_variants(1, 2),
+                       "MeanFlow's JVP average-velocity objective on the same UDiT1d"),
+    "diffusion": Method((), (
+        EvalVariant("DDPM 100", 100, ("--policy.noise_scheduler_type=DDPM", "--policy.num_inference_steps=100")),
+        EvalVariant("DDIM 10", 10, ("--policy.noise_scheduler_type=DDIM", "--policy.num_inference_steps=10")),
+    ), "LeRobot's diffusion policy (U-Net sized to msci)", family="diffusion"),
+}
+ABLATION_METHODS = {
+    "msci": Method((), nfe_variants(1, 3, 5, 10), "msci defaults (AGA on, schedule 4-8-2, c0 = 1.0)"),
+    "msci_no_aga": Method(("--policy.use_aga=false",), nfe_variants(1), "AGA off (losses summed)"),
+    **{f"msci_schedule_{s}": Method((f"--policy.consistency_schedule={s}",), nfe_variants(1), f"schedule {s}")
+       for s in ("8", "4", "8-2", "4-2", "random")},
+    **{f"msci_c0_{c}": Method((f"--policy.aga_c_init={c}",), nfe_variants(1), f"initial c = {c}")
+       for c in ("0.5", "0.01")},
+}
+SUITES = {"main": MAIN_METHODS, "ablations": ABLATION_METHODS}
+
+
+@dataclass(frozen=True)
+class Task:
+    """A simulated task: how its demos are recorded, its `lerobot-eval` env arguments and its metrics."""
+
+    record_args: tuple[str, ...]
+    env_args: tuple[str, ...]
+    headline: str  # the metric on the success-vs-NFE plot
+    episode_length: int
+
+
+TASKS = {
+    # Sync envs: 2 cores gain nothing from 10 worker processes. Small renders: lerobot-eval always
+    # renders 10 episodes to video, in software GL here.
+    "kitchen": Task(("--task", "kitchen"), ("--env.type=msci_kitchen", "--env.render_width=96",
+                                            "--env.render_height=96", "--eval.use_async_envs=false"), "p4", 450),
+    "pusht": Task(("--task", "pusht", "--obs-type", "environment_state_agent_pos"),
+                  ("--env.type=pusht", "--env.obs_type=environment_state_agent_pos", "--eval.use_async_envs=false"),
+                  "success", 300),
+}
+
+
+def task_metrics(task: str, eval_info: dict) -> dict[str, float]:
+    """The task's metrics from a `lerobot-eval` eval_info.json."""
+    episodes = [m for entry in eval_info["per_task"] for m in [entry["metrics"]]]
+    if task == "kitchen":
+        from lerobot_policy_msci.envs.kitchen import kitchen_metrics_from_eval_info
+
+        return kitchen_metrics_from_eval_info(eval_info)
+    successes = [bool(s) for m in episodes for s in m["successes"]]
+    # gym-pusht's reward is coverage / 0.95 clipped to 1, so the max reward is the episode's best coverage.
+    max_rewards = [float(r) for m in episodes for r in m["max_rewards"]]
+    return {"success": sum(successes) / len(successes), "max_coverage": 0.95 * statistics.fmean(max_rewards)}
+
+
+@dataclass
+class Budget:
+    steps: int
+    batch_size: int
+    eval_episodes: int
+    eval_batch_size: int
+    demo_episodes: int
+    latency_chunks: int
+    lr: float
+    warmup: int
+    episode_length: int | None = None  # None: the task's own
+    extra_train_args: tuple[str, ...] = field(default_factory=tuple)
+
+
+def run_logged(cmd: list[str], log: Path, threads: int) -> tuple[float, int]:
+    """Run ``cmd`` with its output in ``log``; returns (seconds, peak resident memory in MiB of that process
+    tree). Raises with the log's tail if it fails."""
+    env = {"MUJOCO_GL": "egl", **os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads),
+           "HF_HUB_OFFLINE": "1"}
+    start = time.perf_counter()
+    with log.open("w") as out:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
+        _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    seconds = time.perf_counter() - start
+    if proc.returncode != 0:
+        tail = "\n".join(log.read_text(errors="replace").splitlines()[-30:])
+        raise RuntimeError(f"{' '.join(cmd[:2])} failed (exit {proc.returncode}); last lines of {log}:\n{tail}")
+    return seconds, usage.ru_maxrss // 1024
+
+
+def train_log_rates(log: Path) -> dict[str, float]:
+    """Mean update and data seconds per step over lerobot-train's log lines after the first (warm-up)."""
+    text = log.read_text(errors="replace").replace("\r", "\n")
+    updt = [float(x) for x in re.findall(r"updt_s:([0-9.]+)", text)]
+    data = [float(x) for x in re.findall(r"data_s:([0-9.]+)", text)]
+    if not updt:
+        return {"update_s": float("nan"), "data_s": float("nan")}
+    keep = slice(1, None) if len(updt) > 1 else slice(None)
+    return {"update_s": statistics.fmean(updt[keep]), "data_s": statistics.fmean(data[keep])}
+
+
+def checkpoint_dir(train_dir: Path) -> Path:
+    return train_dir / "checkpoints" / "last" / "pretrained_model"
+
+
+def record_demos(task: str, work: Path, budget: Budget) -> Path:
+    root = work / "demos"
+    if not (root / "meta" / "info.json").is_file():
+        shutil.rmtree(root, ignore_errors=True)
+        run_logged([str(BIN / "msci-record-demos"), *TASKS[task].record_args, "--episodes", str(budget.demo_episodes),
+                    "--root", str(root), "--repo-id", f"local/{task}_bench"], work / "record.log", threads=1)
+    return root
+
+
+def train(name: str, method: Method, seed: int, task: str, demos: Path, work: Path, budget: Budget,
+          threads: int) -> dict:
+    run_dir = work / "train" / name / f"seed{seed}"
+    done = run_dir / "train_result.json"
+    if done.is_file():
+        return json.loads(done.read_text())
+    shutil.rmtree(run_dir, ignore_errors=True)
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    size = DIFFUSION_SIZE if method.family == "diffusion" else MSCI_SIZE
+    schedule = [f"--policy.consistency_schedule_steps={budget.steps}"] if method.family == "msci" else []
+    cmd = [str(BIN / "lerobot-train"), f"--dataset.repo_id=local/{task}_bench", f"--dataset.root={demos}",
+           *size, *method.train_args, *schedule, "--policy.push_to_hub=false", "--policy.device=cpu",
+           f"--policy.optimizer_lr={budget.lr}", f"--policy.scheduler_warmup_steps={budget.warmup}",
+           f"--steps={budget.steps}", f"--batch_size={budget.batch_size}", f"--save_freq={budget.steps}",
+           f"--log_freq={max(1, min(100, budget.steps // 2))}", "--num_workers=0", "--wandb.enable=false",
+           f"--seed={seed}", f"--output_dir={run_dir}", *budget.extra_train_args]
+    log = run_dir.parent / f"seed{seed}.train.log"
+    seconds, peak_mib = run_logged(cmd, log, threads)
+    result = {"train_s": seconds, "peak_rss_mib": peak_mib, **train_log_rates(log), "command": " ".join(cmd)}
+    result["samples_per_s"] = budget.batch_size / (result["update_s"] + result["data_s"])
+    done.write_text(json.dumps(result, indent=1))
+    return result
+
+
+def evaluate(name: str, variant: EvalVariant, seed: int, task: str, work: Path, budget: Budget,
+             threads: int) -> dict:
+    out_dir = work / "eval" / name / variant.label.replace(" ", "_") / f"seed{seed}"
+    done = out_dir / "eval_result.json"
+    if done.is_file():
+        return json.loads(done.read_text())
+    shutil.rmtree(out_dir, ignore_errors=True)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint_dir(work / 'train' / name / f'seed{seed}')}",
+           *variant.args, *TASKS[task].env_args, f"--env.episode_length={episode_length(task, budget)}",
+           f"--eval.n_episodes={budget.eval_episodes}", f"--eval.batch_size={budget.eval_batch_size}",
+           "--policy.device=cpu", f"--seed={100_000 + seed}", f"--output_dir={out_dir}"]
+    seconds, _ = run_logged(cmd, out_dir.parent / f"seed{seed}.eval.log", threads)
+    eval_info = json.loads((out_dir / "eval_info.json").read_text())
+    result = {"eval_s": seconds, "n_episodes": eval_info["overall"]["n_episodes"], **task_metrics(task, eval_info),
+              "command": " ".join(cmd)}
+    done.write_text(json.dumps(result, indent=1))
+    return result
+
+
+def episode_length(task: str, budget: Budget) -> int:
+    return budget.episode_length or TASKS[task].episode_length
+
+
+def parse_value(text: str):
+    """A CLI value as lerobot's parser would read it for a scalar field."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def load_policy(checkpoint: Path, variant: EvalVariant):
+    """The checkpoint's policy with the variant's overrides (the same fields lerobot-eval overrides)."""
+    from lerobot.configs import PreTrainedConfig
+    from lerobot.policies.factory import get_policy_class
+
+    import lerobot_policy_msci  # noqa: F401  (registers msci)
+
+    cfg = PreTrainedConfig.from_pretrained(checkpoint)
+    for arg in variant.args:
+        key, value = arg.removeprefix("--policy.").split("=", 1)
+        setattr(cfg, key, parse_value(value))
+    cfg.device = "cpu"
+    policy = get_policy_class(cfg.type).from_pretrained(checkpoint, config=cfg)
+    return policy.eval()
+
+
+def latency(checkpoint: Path, variant: EvalVariant, chunks: int) -> dict:
+    """select_action on the trained policy with random observations of its input shapes (batch 1), in this
+    process, with the threads it was given."""
+    policy = load_policy(checkpoint, variant)
+    shapes = {key: tuple(ft.shape) for key, ft in policy.config.input_features.items()}
+    generator = torch.Generator().manual_seed(0)
+    result = measure(policy, lambda: {k: torch.rand(1, *s, generator=generator) for k, s in shapes.items()}, chunks)
+    result["parameters"] = sum(p.numel() for p in policy.parameters())
+    return result
+
+
+def mean_std(values: list[float]) -> tuple[float, float]:
+    return statistics.fmean(values), (statistics.stdev(values) if len(values) > 1 else 0.0)
+
+
+def fmt(values: list[float]) -> str:
+    mean, std = mean_std(values)
+    return f"{mean:.3f} ± {std:.3f}" if len(values) > 1 else f"{mean:.3f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", choices=list(TASKS), default="kitchen")
+    parser.add_argument("--suite", choices=list(SUITES), default="main")
+    parser.add_argument("--methods", nargs="*", default=None, help="a subset of the suite's methods")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--steps", type=int, default=4000)
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--lr", type=float, default=5e-4)
+    parser.add_argument("--warmup", type=int, default=200)
+    parser.add_argument("--demo-episodes", type=int, default=40, help="expert episodes (failed ones are dropped)")
+    parser.add_argument("--eval-episodes", type=int, default=50)
+    parser.add_argument("--eval-batch-size", type=int, default=10)
+    parser.add_argument("--latency-chunks", type=int, default=100)
+    parser.add_argument("--jobs", type=int, default=2, help="trainings / evaluations run at once, 1 thread each")
+    parser.add_argument("--work-dir", type=Path, default=None, help="default outputs/side_by_side/<task>")
+    parser.add_argument("--fresh", action="store_true", help="delete the work dir's runs first")
+    parser.add_argument("--smoke", action="store_true", help="2 methods, 2 training steps, 1 short episode")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args(argv)
+
+    methods = SUITES[args.suite]
+    budget = Budget(args.steps, args.batch_size, args.eval_episodes, args.eval_batch_size, args.demo_episodes,
+                    args.latency_chunks, args.lr, args.warmup)
+    if args.smoke:
+        # The first variant of msci and of diffusion, one seed, 2 steps, one 20-step episode.
+        methods = {k: Method(MAIN_METHODS[k].train_args, MAIN_METHODS[k].variants[:1], MAIN_METHODS[k].description,
+                             MAIN_METHODS[k].family) for k in ("msci", "diffusion")}
+        args.seeds = [0]
+        budget = Budget(2, 4, 1, 1, 2, 2, 1e-4, 1, 20, ("--policy.horizon=8", "--policy.n_action_steps=4",
+                                                        "--policy.drop_n_last_frames=3"))
+    if args.methods:
+        unknown = sorted(set(args.methods) - set(methods))
+        if unknown:
+            raise SystemExit(f"--methods: {unknown} are not in suite {args.suite!r}: {list(methods)}")
+        methods = {k: methods[k] for k in args.methods}
+    work = args.work_dir or Path("outputs/side_by_side") / (args.task + ("_smoke" if args.smoke else ""))
+    if args.fresh:
+        shutil.rmtree(work / "train", ignore_errors=True)
+        shutil.rmtree(work / "eval", ignore_errors=True)
+    work.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    demos = record_demos(args.task, work, budget)
+    jobs = [(name, seed) for name in methods for seed in args.seeds]
+    with ThreadPoolExecutor(args.jobs) as pool, tqdm(total=len(jobs), desc="training") as bar:
+        def train_one(job):
+            name, seed = job
+            result = train(name, methods[name], seed, args.task, demos, work, budget, threads=1)
+            bar.update()
+            return job, result
+        trained = dict(pool.map(train_one, jobs))
+    eval_jobs = [(name, variant, seed) for name in methods for variant in methods[name].variants for seed in args.seeds]
+    with ThreadPoolExecutor(args.jobs) as pool, tqdm(total=len(eval_jobs), desc="evaluation") as bar:
+        def eval_one(job):
+            name, variant, seed = job
+            result = evaluate(name, variant, seed, args.task, work, budget, threads=1)
+            bar.update()
+            return (name, variant.label, seed), result
+        evaluated = dict(pool.map(eval_one, eval_jobs))
+    torch.set_num_threads(1)
+    latencies = {}
+    for name in tqdm(methods, desc="latency"):
+        for variant in methods[name].variants:
+            latencies[(name, variant.label)] = latency(checkpoint_dir(work / "train" / name / f"seed{args.seeds[0]}"),
+                                                       variant, budget.latency_chunks)
+    elapsed = time.perf_counter() - started
+    write_report(args, methods, budget, trained, evaluated, latencies, elapsed, argv)
+    return 0
+
+
+def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict, evaluated: dict, latencies: dict,
+                 elapsed: float, argv: list[str] | None) -> None:
+    task = TASKS[args.task]
+    metric_names = list(next(iter(evaluated.values())).keys() - {"eval_s", "n_episodes", "command"})
+    metric_names.sort()
+    suffix = f"{args.task}_{args.suite}" + ("_smoke" if args.smoke else "")
+    out = args.out or RESULTS / f"side_by_side_{suffix}.md"
+    command = "python benchmarks/side_by_side.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    seeds = args.seeds
+
+    rows = []
+    for name, method in methods.items():
+        for variant in method.variants:
+            lat = latencies[(name, variant.label)]
+            cells = [fmt([evaluated[(name, variant.label, s)][m] for s in seeds]) for m in metric_names]
+            rows.append(f"| {name} | {variant.label} | " + " | ".join(cells)
+                        + f" | {statistics.median(lat['chunk_ms']):.1f} | {percentile(lat['chunk_ms'], 0.95):.1f}"
+                        f" | {lat['amortised_ms']:.2f} |")
+    train_rows = []
+    for name in methods:
+        runs = [trained[(name, s)] for s in seeds]
+        params = latencies[(name, methods[name].variants[0].label)]["parameters"]
+        train_rows.append(f"| {name} | {params:,} | {statistics.fmean(r['update_s'] for r in runs) * 1000:.0f}"
+                          f" | {statistics.fmean(r['samples_per_s'] for r in runs):.0f}"
+                          f" | {statistics.fmean(r['train_s'] for r in runs) / 60:.1f}"
+                          f" | {max(r['peak_rss_mib'] for r in runs):,} |")
+    lines = header_lines(f"Side by side on {args.task} ({args.suite})", args.smoke, command, [
+        f"budget: {budget.steps} training steps at batch {budget.batch_size} (lr {budget.lr}, warm-up {budget.warmup}),"
+        f" seeds {seeds}, {budget.eval_episodes} evaluation episodes of {episode_length(args.task, budget)} steps per"
+        " seed and"
+        f" variant, {budget.latency_chunks} timed chunks per variant; trainings and evaluations {args.jobs} at a"
+        " time with 1 thread each",
+        f"demos: `msci-record-demos {' '.join(task.record_args)} --episodes {budget.demo_episodes}` (successes kept)",
+        f"wall time of this run: {elapsed / 60:.1f} min (finished runs of an earlier invocation are reused)",
+        f"msci-family size: `{' '.join(MSCI_SIZE)}`; diffusion size: `{' '.join(DIFFUSION_SIZE)}`",
+    ]) + [
+        "## Success and latency",
+        "",
+        "Mean ± std over the training seeds. Latency: `select_action` on the seed-0 checkpoint, batch 1, one",
+        "thread, random observations of the policy's input shapes; a new chunk every `n_action_steps` calls.",
+        "",
+        "| method | variant | " + " | ".join(metric_names)
+        + " | new chunk median (ms) | new chunk p95 (ms) | amortised per step (ms) |",
+        "|---|---|" + "---|" * (len(metric_names) + 3),
+        *rows,
+        "",
+        "## Training cost",
+        "",
+        "| method | parameters | update (ms / step) | samples / s | train time (min) | peak RSS (MiB) |",
+        "|---|---|---|---|---|---|",
+        *train_rows,
+        "",
+        "## Methods",
+        "",
+        *[f"- **{name}**: {m.description}. Extra training arguments: `{' '.join(m.train_args) or '(none)'}`"
+          for name, m in methods.items()],
+        "",
+        f"Plots: `{out.with_suffix('').name}_success_vs_nfe.png`, `{out.with_suffix('').name}_latency.png`.",
+    ]
+    raw = {"command": command, "budget": budget.__dict__,
+           "train": {f"{n}/seed{s}": r for (n, s), r in trained.items()},
+           "eval": {f"{n}/{v}/seed{s}": r for (n, v, s), r in evaluated.items()},
+           "latency": {f"{n}/{v}": r for (n, v), r in latencies.items()}}
+    write_results(out, lines, raw)
+
+    series = {}
+    for name, method in methods.items():
+        variants = sorted(method.variants, key=lambda v: v.nfe)
+        means_stds = [mean_std([evaluated[(name, v.label, s)][task.headline] for s in seeds]) for v in variants]
+        series[name] = ([v.nfe for v in variants], [m for m, _ in means_stds], [s for _, s in means_stds])
+    line_chart(series, "network evaluations per chunk (NFE)", task.headline, f"{args.task}: {task.headline} vs NFE",
+               out.with_name(out.with_suffix("").name + "_success_vs_nfe.png"), log_x=True, ylim=(-0.05, 1.05))
+    labels = {f"{n} {v}": latencies[(n, v)] for n, m in methods.items() for v in [x.label for x in m.variants]}
+    bar_chart({k: statistics.median(v["chunk_ms"]) for k, v in labels.items()},
+              {k: percentile(v["chunk_ms"], 0.95) - statistics.median(v["chunk_ms"]) for k, v in labels.items()},
+              "new chunk latency (ms), median; bar to p95", f"select_action on {args.task}, batch 1, CPU",
+              out.with_name(out.with_suffix("").name + "_latency.png"), log_y=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
