@@ -1,4 +1,6 @@
 # `make test` sets up its own environment (Python >= 3.12 in .venv) on a fresh machine, then runs the suite.
+# `make demo` sets up the same environment (sim extras only, if `make test` has not run) and runs the main
+# job: Kitchen demos from the scripted expert, lerobot-train, lerobot-eval, success rate and latency.
 
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -15,19 +17,23 @@ for c in "$${PYTHON:-}" python3.12 $$(ls -d $$pyenvs/3.12*/bin/python3 2>/dev/nu
 done; echo "No Python >= 3.12 found: install one (LeRobot 0.6 needs it) or set PYTHON=/path/to/python3.12" >&2; exit 1
 endef
 
-.PHONY: test env clean
+.PHONY: test env demo clean
 
-$(VENV)/.installed-$(EXTRAS): pyproject.toml
+# One stamp per extras set: `.installed-test` (what the suite needs), `.installed-sim` (the demo's).
+$(VENV)/.installed-%: pyproject.toml
 	@set -e; py=$$($(find_python)); echo "Using $$py ($$($$py --version))"; \
 	[ -x $(PY) ] || $$py -m venv $(VENV); \
 	$(PY) -m pip install --quiet --upgrade pip; \
-	$(PY) -m pip install --progress-bar off -e ".[$(EXTRAS)]"; \
+	$(PY) -m pip install --progress-bar off -e ".[$*]"; \
 	touch $@
 
 env: $(VENV)/.installed-$(EXTRAS)
 
 test: env
 	HF_HUB_OFFLINE=1 $(PY) -m pytest -q
+
+demo: $(VENV)/.installed-sim
+	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" bash examples/demo.sh
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -7,6 +7,8 @@ for that tick to be on time.
 
     python benchmarks/inference_latency.py            # 100 chunks per configuration
     python benchmarks/inference_latency.py --smoke    # seconds; what the test suite runs
+    python benchmarks/inference_latency.py --checkpoint outputs/train/x/checkpoints/last/pretrained_model \
+        [--override --policy.num_inference_steps=4]   # a trained policy of any type; prints one line
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import math
 import statistics
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import torch
@@ -81,12 +83,63 @@ def measure(policy, make_frame: Callable[[], dict], chunks: int) -> dict:
             "amortised_ms": (sum(chunk_ms) + sum(queue_ms)) / (len(chunk_ms) * n)}
 
 
+def _parse_value(text: str):
+    """A CLI value as LeRobot's parser reads it for a scalar field."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def load_checkpoint(checkpoint: Path, overrides: Sequence[str] = ()):
+    """Any LeRobot policy from a ``pretrained_model`` folder, in eval mode on the CPU, with
+    ``--policy.<field>=<value>`` overrides applied as lerobot-eval applies them."""
+    from lerobot.configs import PreTrainedConfig
+    from lerobot.policies.factory import get_policy_class
+
+    cfg = PreTrainedConfig.from_pretrained(checkpoint)
+    for arg in overrides:
+        key, value = arg.removeprefix("--policy.").split("=", 1)
+        if not hasattr(cfg, key):
+            raise ValueError(f"override {arg!r}: {type(cfg).__name__} has no field {key!r}")
+        setattr(cfg, key, _parse_value(value))
+    cfg.device = "cpu"
+    return get_policy_class(cfg.type).from_pretrained(checkpoint, config=cfg).eval()
+
+
+def checkpoint_latency(checkpoint: Path, overrides: Sequence[str], chunks: int) -> dict:
+    """select_action times of a trained policy, batch 1, on random observations of its input shapes."""
+    policy = load_checkpoint(checkpoint, overrides)
+    shapes = {key: tuple(ft.shape) for key, ft in policy.config.input_features.items()}
+    generator = torch.Generator().manual_seed(0)
+    result = measure(policy, lambda: {k: torch.rand(1, *s, generator=generator) for k, s in shapes.items()}, chunks)
+    result["parameters"] = sum(p.numel() for p in policy.parameters())
+    return result
+
+
+def print_checkpoint_latency(checkpoint: Path, overrides: Sequence[str], chunks: int) -> dict:
+    result = checkpoint_latency(checkpoint, overrides, chunks)
+    chunk = result["chunk_ms"]
+    print(f"select_action latency of {checkpoint} ({result['parameters']:,} parameters, batch 1, "
+          f"{torch.get_num_threads()} threads, {chunks} chunks): new chunk median {statistics.median(chunk):.1f} ms, "
+          f"p95 {percentile(chunk, 0.95):.1f} ms; amortised {result['amortised_ms']:.2f} ms per control step")
+    return result
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--smoke", action="store_true", help="a tiny run that finishes in seconds")
     parser.add_argument("--chunks", type=int, default=100)
     parser.add_argument("--out", type=Path, default=None, help="results file (markdown); JSON and PNG beside it")
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="time this trained policy (any LeRobot type) instead of the configurations")
+    parser.add_argument("--override", action="append", default=[], help="--policy.<field>=<value>, repeatable")
     args = parser.parse_args(argv)
+    if args.checkpoint is not None:
+        print_checkpoint_latency(args.checkpoint, args.override, args.chunks)
+        return 0
     size = {}
     configs = CONFIGS
     if args.smoke:

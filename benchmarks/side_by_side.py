@@ -34,7 +34,7 @@ import torch
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).parent))
-from inference_latency import measure, percentile  # noqa: E402
+from inference_latency import checkpoint_latency, percentile  # noqa: E402
 from report import bar_chart, header_lines, line_chart, write_results  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
@@ -232,43 +232,6 @@ def episode_length(task: str, budget: Budget) -> int:
     return budget.episode_length or TASKS[task].episode_length
 
 
-def parse_value(text: str):
-    """A CLI value as lerobot's parser would read it for a scalar field."""
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
-
-
-def load_policy(checkpoint: Path, variant: EvalVariant):
-    """The checkpoint's policy with the variant's overrides (the same fields lerobot-eval overrides)."""
-    from lerobot.configs import PreTrainedConfig
-    from lerobot.policies.factory import get_policy_class
-
-    import lerobot_policy_msci  # noqa: F401  (registers msci)
-
-    cfg = PreTrainedConfig.from_pretrained(checkpoint)
-    for arg in variant.args:
-        key, value = arg.removeprefix("--policy.").split("=", 1)
-        setattr(cfg, key, parse_value(value))
-    cfg.device = "cpu"
-    policy = get_policy_class(cfg.type).from_pretrained(checkpoint, config=cfg)
-    return policy.eval()
-
-
-def latency(checkpoint: Path, variant: EvalVariant, chunks: int) -> dict:
-    """select_action on the trained policy with random observations of its input shapes (batch 1), in this
-    process, with the threads it was given."""
-    policy = load_policy(checkpoint, variant)
-    shapes = {key: tuple(ft.shape) for key, ft in policy.config.input_features.items()}
-    generator = torch.Generator().manual_seed(0)
-    result = measure(policy, lambda: {k: torch.rand(1, *s, generator=generator) for k, s in shapes.items()}, chunks)
-    result["parameters"] = sum(p.numel() for p in policy.parameters())
-    return result
-
-
 def mean_std(values: list[float]) -> tuple[float, float]:
     return statistics.fmean(values), (statistics.stdev(values) if len(values) > 1 else 0.0)
 
@@ -341,8 +304,8 @@ def main(argv: list[str] | None = None) -> int:
     latencies = {}
     for name in tqdm(methods, desc="latency"):
         for variant in methods[name].variants:
-            latencies[(name, variant.label)] = latency(checkpoint_dir(work / "train" / name / f"seed{args.seeds[0]}"),
-                                                       variant, budget.latency_chunks)
+            latencies[(name, variant.label)] = checkpoint_latency(
+                checkpoint_dir(work / "train" / name / f"seed{args.seeds[0]}"), variant.args, budget.latency_chunks)
     elapsed = time.perf_counter() - started
     write_report(args, methods, budget, trained, evaluated, latencies, elapsed, argv)
     return 0

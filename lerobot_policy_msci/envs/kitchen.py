@@ -49,8 +49,14 @@ class MsciKitchenEnv(gym.Env):
         # The bare env, without its own TimeLimit: the one of this env's registration applies.
         self.kitchen = gym.make("FrankaKitchen-v1", tasks_to_complete=list(SUBTASKS), render_mode=render_mode,
                                 width=render_width, height=render_height).unwrapped
-        # Shadows make software (llvmpipe) rendering of this scene many times slower.
-        self.kitchen.model.light_castshadow[:] = 0
+        # Software (llvmpipe) rendering of this scene is slow; lerobot-eval renders 10 episodes to video.
+        # Measured per 96x96 frame: 321 ms as shipped; 24 ms (31 ms at 224x224) with shadows off, the 4x
+        # multisampled 2560x1920 offscreen buffer shrunk to the frame without multisampling, no reflections.
+        model = self.kitchen.model
+        model.light_castshadow[:] = 0
+        model.vis.global_.offwidth, model.vis.global_.offheight = render_width, render_height
+        model.vis.quality.offsamples = 0
+        model.mat_reflectance[:] = 0
         self.observation_space = gym.spaces.Dict({
             "agent_pos": gym.spaces.Box(-np.inf, np.inf, (ROBOT_QPOS.stop - ROBOT_QPOS.start,), np.float32),
             "environment_state": gym.spaces.Box(-np.inf, np.inf, (OBJECT_QPOS.stop - OBJECT_QPOS.start,), np.float32),
