@@ -6,9 +6,9 @@ from dataclasses import dataclass, field
 
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
-from . import KITCHEN_GYM_ID
+from . import KITCHEN_GYM_ID, TACTILE_PLACE_GYM_ID
 
 
 @EnvConfig.register_subclass("msci_kitchen")
@@ -59,3 +59,82 @@ class MsciKitchenEnvConfig(EnvConfig):
     def gym_kwargs(self) -> dict:
         return {"max_episode_steps": self.episode_length, "start_noise_rad": self.start_noise_rad,
                 "render_width": self.render_width, "render_height": self.render_height}
+
+
+TACTILE_CAMERAS = ("front", "tactile_left", "tactile_right")
+
+
+@EnvConfig.register_subclass("msci_tactile_place")
+@dataclass
+class MsciTactilePlaceEnvConfig(EnvConfig):
+    """Tactile pick-and-place: a two-finger gripper with 16 x 16 touch-grid pads puts a box on one of two
+    targets; the box's size, mass and friction are hidden, and where it sits in the grasp shows best in
+    the tactile images (see ``lerobot_policy_msci.envs.tactile_place``).
+
+    The policy gets ``observation.state`` (hand x, y, z and finger opening), ``observation.images.front``
+    and ``observation.images.tactile_left`` / ``..._right`` (16 x 16 force maps: |normal|, 2 shear).
+    All three arrive from the env as uint8 H x W x 3 under ``pixels``, so LeRobot's
+    ``preprocess_observation`` makes them float C x H x W in [0, 1], like a dataset's image features;
+    msci sends the "tactile" keys to its tactile ResNet-18.
+
+    Args:
+        episode_length: Steps per episode (20 per second); the scripted expert needs about 55.
+        observation_width, observation_height: Size of the front camera image the policy sees.
+        render_width, render_height: Size of the frames ``render()`` returns (lerobot-eval's videos).
+        success_tolerance: How far (m, along x and y) the box's centre may lie from a target's centre.
+        tactile_full_scale_n: Force (N) on one taxel that maps to 255 in the normal channel, and to 0 and
+            255 in the shear channels; larger forces are clipped. The expert's grasp puts about 0.1 N on
+            a touched taxel.
+    """
+
+    task: str | None = "TactilePlace-v0"
+    fps: int = 20  # the env's control period is 0.05 s
+    episode_length: int = 200
+    observation_width: int = 96
+    observation_height: int = 96
+    render_width: int = 256
+    render_height: int = 256
+    success_tolerance: float = 0.01
+    tactile_full_scale_n: float = 0.3
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(default_factory=lambda: {
+        ACTION: ACTION, "agent_pos": OBS_STATE, **{f"pixels/{name}": f"{OBS_IMAGES}.{name}" for name in TACTILE_CAMERAS},
+    })
+
+    def __post_init__(self):
+        if self.episode_length < 1:
+            raise ValueError(f"MsciTactilePlaceEnvConfig.episode_length must be >= 1; got {self.episode_length}")
+        for name in ("observation_width", "observation_height", "render_width", "render_height"):
+            if not 16 <= getattr(self, name) <= 512:
+                raise ValueError(f"MsciTactilePlaceEnvConfig.{name} must be in [16, 512] (the scene's offscreen "
+                                 f"buffer); got {getattr(self, name)}")
+        if self.success_tolerance <= 0:
+            raise ValueError(f"MsciTactilePlaceEnvConfig.success_tolerance must be > 0; got {self.success_tolerance}")
+        if self.tactile_full_scale_n <= 0:
+            raise ValueError(f"MsciTactilePlaceEnvConfig.tactile_full_scale_n must be > 0; got "
+                             f"{self.tactile_full_scale_n}")
+        from .tactile_place import TAXELS
+
+        self.features = {
+            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(4,)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(4,)),
+            "pixels/front": PolicyFeature(type=FeatureType.VISUAL,
+                                          shape=(self.observation_height, self.observation_width, 3)),
+            **{f"pixels/{name}": PolicyFeature(type=FeatureType.VISUAL, shape=(TAXELS, TAXELS, 3))
+               for name in TACTILE_CAMERAS[1:]},
+        }
+
+    @property
+    def package_name(self) -> str:
+        return "lerobot_policy_msci.envs"
+
+    @property
+    def gym_id(self) -> str:
+        return TACTILE_PLACE_GYM_ID
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {"max_episode_steps": self.episode_length, "observation_width": self.observation_width,
+                "observation_height": self.observation_height, "render_width": self.render_width,
+                "render_height": self.render_height, "success_tolerance": self.success_tolerance,
+                "tactile_full_scale_n": self.tactile_full_scale_n}
