@@ -2,6 +2,7 @@
 
     msci-record-demos --task kitchen --episodes 50 --root outputs/kitchen_demos
     msci-record-demos --task pusht --episodes 100 --root outputs/pusht_demos      # LeRobot's pusht env type
+    msci-record-demos --task tactile_place --episodes 100 --root outputs/tactile_demos
 
 Runs the expert for N episodes from seeds seed..seed+N-1, keeps the successful ones, and writes a
 dataset whose features are what the task's env type gives the policy at evaluation time, so that
@@ -157,17 +158,71 @@ def record_pusht(root: Path, repo_id: str, episodes: int, seed: int = 0, obs_typ
     return _record_successes(env, dataset, run_pusht_expert, episodes, seed, PUSHT_TASK, "pusht planner")
 
 
+TACTILE_STATE_NAMES = ["x", "y", "z", "opening"]
+
+
+def tactile_place_features(cfg) -> dict:
+    """The dataset features that an ``MsciTactilePlaceEnvConfig`` gives a policy: its env features under
+    their LeRobot names (images as uint8 H x W x 3 frames)."""
+    features = {}
+    for key, feature in cfg.features.items():
+        if key.startswith("pixels/"):
+            features[cfg.features_map[key]] = {"dtype": "image", "shape": feature.shape,
+                                               "names": ["height", "width", "channels"]}
+        else:
+            features[cfg.features_map[key]] = {"dtype": "float32", "shape": feature.shape, "names": TACTILE_STATE_NAMES}
+    return features
+
+
+def run_tactile_place_expert(env, seed: int, rng: np.random.Generator) -> tuple[list[dict], dict]:
+    """One waypoint-expert episode; returns its frames (LeRobot feature names) and the final info with the
+    expert's ``target_side`` and ``grasp_offset`` added."""
+    from .tactile_place_expert import TactilePlaceExpert
+
+    obs, _ = env.reset(seed=seed)
+    expert = TactilePlaceExpert(rng)
+    frames = []
+    while True:
+        action = expert.act(env)
+        frames.append({"observation.state": obs["agent_pos"].copy(), "action": action,
+                       **{f"observation.images.{name}": image for name, image in obs["pixels"].items()}})
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            return frames, {**info, "target_side": expert.target_side, "grasp_offset": expert.grasp_offset}
+
+
+def record_tactile_place(root: Path, repo_id: str, episodes: int, seed: int = 0, episode_length: int = 200,
+                         observation_size: int = 96) -> RecordingSummary:
+    """Demos for the ``msci_tactile_place`` env type, made exactly as ``lerobot-eval`` makes that env."""
+    import gymnasium as gym
+
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from .configs import MsciTactilePlaceEnvConfig
+    from .tactile_place import TASK_DESCRIPTION as TACTILE_TASK
+
+    cfg = MsciTactilePlaceEnvConfig(episode_length=episode_length, observation_width=observation_size,
+                                    observation_height=observation_size)
+    env = gym.make(cfg.gym_id, disable_env_checker=cfg.disable_env_checker, **cfg.gym_kwargs)
+    dataset = LeRobotDataset.create(repo_id=repo_id, fps=cfg.fps, features=tactile_place_features(cfg), root=root,
+                                    robot_type="msci_tactile_gripper", use_videos=False)
+    return _record_successes(env, dataset, run_tactile_place_expert, episodes, seed, TACTILE_TASK,
+                             "tactile place expert")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--task", choices=["kitchen", "pusht"], default="kitchen")
+    parser.add_argument("--task", choices=["kitchen", "pusht", "tactile_place"], default="kitchen")
     parser.add_argument("--episodes", type=int, default=50, help="expert episodes to run (failed ones are dropped)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     parser.add_argument("--root", type=Path, required=True, help="dataset folder to create (must not exist)")
     parser.add_argument("--repo-id", default=None, help="dataset repo id (default local/msci_<task>)")
-    parser.add_argument("--episode-length", type=int, default=None, help="default 450 (kitchen), 300 (pusht)")
+    parser.add_argument("--episode-length", type=int, default=None, help="default 450 (kitchen), 300 (pusht), 200 (tactile_place)")
     parser.add_argument("--start-noise-rad", type=float, default=0.03, help="kitchen only")
     parser.add_argument("--obs-type", default="pixels_agent_pos",
                         choices=["pixels_agent_pos", "environment_state_agent_pos"], help="pusht only")
+    parser.add_argument("--observation-size", type=int, default=96,
+                        help="tactile_place only: width and height of the front camera image")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
@@ -175,8 +230,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.task == "kitchen":
         summary = record_kitchen(args.root, repo_id, args.episodes, args.seed, args.episode_length or 450,
                                  args.start_noise_rad)
-    else:
+    elif args.task == "pusht":
         summary = record_pusht(args.root, repo_id, args.episodes, args.seed, args.obs_type, args.episode_length or 300)
+    else:
+        summary = record_tactile_place(args.root, repo_id, args.episodes, args.seed, args.episode_length or 200,
+                                       args.observation_size)
     print(summary)
     return 0 if summary.kept else 1
 
