@@ -1,6 +1,6 @@
 """Scripted experts' success rates on many seeded episodes (the suite checks only a few).
 
-    python benchmarks/experts.py                 # Kitchen and PushT, 50 episodes each from seed 1000
+    python benchmarks/experts.py                 # Kitchen, PushT and tactile place, 50 episodes each from seed 1000
     python benchmarks/experts.py --smoke         # seconds; what the test suite runs
 """
 
@@ -16,8 +16,9 @@ import numpy as np
 from tqdm import tqdm
 
 from lerobot_policy_msci.envs import KITCHEN_GYM_ID
+from lerobot_policy_msci.envs.configs import MsciTactilePlaceEnvConfig
 from lerobot_policy_msci.envs.kitchen import SUBTASKS, kitchen_metrics
-from lerobot_policy_msci.envs.record_demos import run_kitchen_expert, run_pusht_expert
+from lerobot_policy_msci.envs.record_demos import run_kitchen_expert, run_pusht_expert, run_tactile_place_expert
 
 sys.path.insert(0, str(Path(__file__).parent))
 from report import bar_chart, header_lines, write_results  # noqa: E402
@@ -63,6 +64,19 @@ def main(argv: list[str] | None = None) -> int:
     pusht_success = float(np.mean([e["success"] for e in pusht_episodes]))
     pusht_coverage = float(np.mean([e["max_coverage"] for e in pusht_episodes]))
 
+    tactile_cfg = MsciTactilePlaceEnvConfig(episode_length=args.episode_length if args.smoke else 200)
+    tactile = gym.make(tactile_cfg.gym_id, disable_env_checker=True, **tactile_cfg.gym_kwargs)
+    tactile_rng = np.random.default_rng(args.seed)
+    tactile_episodes, tactile_start = [], time.perf_counter()
+    for seed in tqdm(range(args.seed, args.seed + args.episodes), desc="tactile place expert", unit="episode"):
+        frames, info = run_tactile_place_expert(tactile, seed, tactile_rng)
+        tactile_episodes.append({"seed": seed, "success": bool(info["is_success"]), "target_side": info["target_side"],
+                                 "grasp_offset": info["grasp_offset"], "steps": len(frames)})
+    tactile_seconds = time.perf_counter() - tactile_start
+    tactile.close()
+    tactile_success = float(np.mean([e["success"] for e in tactile_episodes]))
+    tactile_left = float(np.mean([e["target_side"] == "left" for e in tactile_episodes]))
+
     per_subtask = {t: float(np.mean([t in e["completed"] for e in episodes])) for t in SUBTASKS}
     p = kitchen_metrics([len(e["completed"]) for e in episodes])
     command = "python benchmarks/experts.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -73,6 +87,10 @@ def main(argv: list[str] | None = None) -> int:
         f"budget: PushT, {args.episodes} episodes, seeds {args.seed}..{args.seed + args.episodes - 1}, state "
         "observations (the planner reads the simulator, so the observation type does not matter), "
         f"{pusht_cfg.episode_length} steps",
+        f"budget: tactile place, {args.episodes} episodes, seeds {args.seed}..{args.seed + args.episodes - 1}, "
+        f"{tactile_cfg.episode_length} steps, {tactile_cfg.observation_width} x {tactile_cfg.observation_height} "
+        f"front camera and two 16 x 16 touch grids; {tactile_seconds / sum(e['steps'] for e in tactile_episodes) * 1e3:.1f} "
+        "ms per step (physics, images and expert)",
     ]) + [
         "| task | " + " | ".join(SUBTASKS) + " | p1 | p2 | p3 | p4 | mean steps |",
         "|---|" + "---|" * (len(SUBTASKS) + 5),
@@ -87,10 +105,19 @@ def main(argv: list[str] | None = None) -> int:
         f"| PushT (sampling planner, LeRobot's pusht env) | {pusht_success:.2f} | {pusht_coverage:.3f} | "
         f"{np.mean([e['steps'] for e in pusht_episodes]):.0f} |",
         "",
+        "| task | success | episodes on the left target | mean steps |",
+        "|---|---|---|---|",
+        f"| Tactile place (waypoint expert, msci_tactile_place) | {tactile_success:.2f} | {tactile_left:.2f} | "
+        f"{np.mean([e['steps'] for e in tactile_episodes]):.0f} |",
+        "",
+        "The tactile expert draws the target (left or right) and a grasp offset along the fingers per episode.",
+        "",
         "Per-episode results are in the JSON file beside this one.",
     ]
-    write_results(out, lines, {"command": command, "kitchen_episodes": episodes, "pusht_episodes": pusht_episodes})
-    bar_chart({**per_subtask, **p, "PushT success": pusht_success}, None, "fraction of episodes",
+    write_results(out, lines, {"command": command, "kitchen_episodes": episodes, "pusht_episodes": pusht_episodes,
+                               "tactile_place_episodes": tactile_episodes})
+    bar_chart({**per_subtask, **p, "PushT success": pusht_success, "Tactile place success": tactile_success}, None,
+              "fraction of episodes",
               "Scripted experts", out.with_suffix(".png"))
     return 0
 

@@ -65,3 +65,4 @@ def test_experts_smoke_writes_a_table(tmp_path):
     raw = json.loads(out.with_suffix(".json").read_text())
     assert len(raw["kitchen_episodes"]) == 1 and raw["kitchen_episodes"][0]["steps"] == 30
     assert len(raw["pusht_episodes"]) == 1
+    assert "| Tactile place (waypoint expert" in text and raw["tactile_place_episodes"][0]["steps"] == 30

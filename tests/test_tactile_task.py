@@ -159,3 +159,22 @@ def test_recorded_dataset_has_the_env_type_features(demos):
     # The pads touch nothing at the start and hold the box in the episode's middle.
     assert float(item["observation.images.tactile_left"][0].max()) == 0
     assert max(float(dataset[i]["observation.images.tactile_left"][0].max()) for i in range(20, 40)) > 0
+
+
+def test_msci_routes_the_env_tactile_images_to_its_tactile_resnet(env):
+    """An msci built from the env type's features (as lerobot-eval builds one) takes a preprocessed env
+    observation and returns an action."""
+    from lerobot_policy_msci import MsciConfig, MsciPolicy
+
+    features = env_to_policy_features(MsciTactilePlaceEnvConfig())
+    policy = MsciPolicy(MsciConfig(
+        device="cpu", input_features={k: ft for k, ft in features.items() if k != "action"},
+        output_features={"action": features["action"]}, hidden_dim=32, num_heads=2, num_encoder_layers=1,
+        obs_token_dim=32, fusion_num_layers=1, fusion_num_heads=2)).eval()
+    assert policy.model.obs_encoder.image_modalities == {"observation.images.front": "vision",
+                                                         "observation.images.tactile_left": "tactile",
+                                                         "observation.images.tactile_right": "tactile"}
+    obs, _ = env.reset(seed=0)
+    batch = preprocess_observation({"agent_pos": obs["agent_pos"][None],
+                                    "pixels": {k: v[None] for k, v in obs["pixels"].items()}})
+    assert policy.select_action(batch).shape == (1, 4)
