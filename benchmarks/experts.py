@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import gymnasium as gym
@@ -73,6 +74,12 @@ def main(argv: list[str] | None = None) -> int:
         tactile_episodes.append({"seed": seed, "success": bool(info["is_success"]), "target_side": info["target_side"],
                                  "grasp_offset": info["grasp_offset"], "steps": len(frames)})
     tactile_seconds = time.perf_counter() - tactile_start
+    # The same episodes placed as if the box were centred in the grasp: what not sensing it costs.
+    blind_rng = np.random.default_rng(args.seed)
+    blind = partial(run_tactile_place_expert, senses_in_hand_offset=False)
+    tactile_blind_success = float(np.mean([
+        blind(tactile, seed, blind_rng)[1]["is_success"]
+        for seed in tqdm(range(args.seed, args.seed + args.episodes), desc="offset-blind expert", unit="episode")]))
     tactile.close()
     tactile_success = float(np.mean([e["success"] for e in tactile_episodes]))
     tactile_left = float(np.mean([e["target_side"] == "left" for e in tactile_episodes]))
@@ -105,12 +112,15 @@ def main(argv: list[str] | None = None) -> int:
         f"| PushT (sampling planner, LeRobot's pusht env) | {pusht_success:.2f} | {pusht_coverage:.3f} | "
         f"{np.mean([e['steps'] for e in pusht_episodes]):.0f} |",
         "",
-        "| task | success | episodes on the left target | mean steps |",
-        "|---|---|---|---|",
-        f"| Tactile place (waypoint expert, msci_tactile_place) | {tactile_success:.2f} | {tactile_left:.2f} | "
-        f"{np.mean([e['steps'] for e in tactile_episodes]):.0f} |",
+        "| task | success | success placing as if centred in the grasp | episodes on the left target | mean steps |",
+        "|---|---|---|---|---|",
+        f"| Tactile place (waypoint expert, msci_tactile_place) | {tactile_success:.2f} | {tactile_blind_success:.2f} | "
+        f"{tactile_left:.2f} | {np.mean([e['steps'] for e in tactile_episodes]):.0f} |",
         "",
-        "The tactile expert draws the target (left or right) and a grasp offset along the fingers per episode.",
+        "The tactile expert draws the target (left or right) and a grasp offset along the fingers (+-12 mm) per",
+        "episode, and reads the box's true place in the grasp; the third column repeats the episodes with the",
+        "expert placing as if the box were centred (target tolerance +-5 mm), what a policy that cannot tell",
+        "where the box sits in the grasp would do.",
         "",
         "Per-episode results are in the JSON file beside this one.",
     ]

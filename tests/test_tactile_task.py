@@ -98,7 +98,7 @@ def test_success_needs_the_box_released_on_a_target(env):
     inner = env.unwrapped
     box = inner.model.joint("box").qposadr[0]
     half_z = inner.box_half_size[2]
-    for offset, expected in [(0.005, True), (0.015, False)]:
+    for offset, expected in [(0.003, True), (0.008, False)]:
         inner.data.qpos[box:box + 7] = [offset, -TARGET_Y, half_z, 1, 0, 0, 0]
         inner.data.qvel[:] = 0
         mujoco.mj_forward(inner.model, inner.data)
@@ -106,8 +106,8 @@ def test_success_needs_the_box_released_on_a_target(env):
 
 
 def test_tactile_images_show_where_the_box_sits_in_the_grasp(env):
-    """Mid-carry, the contact patch's centre on each pad is where the box's centre is along the fingers
-    (world x; the right pad's columns run along -x)."""
+    """Mid-carry, the contact patch's centre on each pad is the centre of the part of the box's side that
+    lies on the pad, along the fingers (world x; the right pad's columns run along -x)."""
     for seed in (1, 2):
         env.reset(seed=seed)
         inner = env.unwrapped
@@ -116,11 +116,13 @@ def test_tactile_images_show_where_the_box_sits_in_the_grasp(env):
             _, _, _, _, info = env.step(expert.act(env))
         assert not info["is_success"]
         in_hand = inner.box_pose()[0][0] - inner.data.qpos[inner.model.joint("hand_x").qposadr[0]]
+        half_x = inner.box_half_size[0]
+        patch_centre = (max(in_hand - half_x, -PAD_HALF_WIDTH) + min(in_hand + half_x, PAD_HALF_WIDTH)) / 2
         for name, sign in (("tactile_left", 1), ("tactile_right", -1)):
             normal = inner.tactile(name)[0]
             assert (normal > 1e-4).sum() > 20
             column_centre = (normal.sum(axis=0) * TAXEL_CENTRES).sum() / normal.sum()
-            assert sign * column_centre == pytest.approx(in_hand, abs=0.003), (seed, name)
+            assert sign * column_centre == pytest.approx(patch_centre, abs=0.002), (seed, name)
         assert abs(expert.grasp_offset) > 0.001 and np.sign(in_hand) == -np.sign(expert.grasp_offset)
 
 

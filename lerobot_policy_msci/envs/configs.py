@@ -94,7 +94,7 @@ class MsciTactilePlaceEnvConfig(EnvConfig):
     observation_height: int = 96
     render_width: int = 256
     render_height: int = 256
-    success_tolerance: float = 0.01
+    success_tolerance: float = 0.005
     tactile_full_scale_n: float = 0.3
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=lambda: {

@@ -174,13 +174,15 @@ def tactile_place_features(cfg) -> dict:
     return features
 
 
-def run_tactile_place_expert(env, seed: int, rng: np.random.Generator) -> tuple[list[dict], dict]:
+def run_tactile_place_expert(env, seed: int, rng: np.random.Generator,
+                             senses_in_hand_offset: bool = True) -> tuple[list[dict], dict]:
     """One waypoint-expert episode; returns its frames (LeRobot feature names) and the final info with the
-    expert's ``target_side`` and ``grasp_offset`` added."""
+    expert's ``target_side`` and ``grasp_offset`` added. ``senses_in_hand_offset``: see
+    ``TactilePlaceExpert``."""
     from .tactile_place_expert import TactilePlaceExpert
 
     obs, _ = env.reset(seed=seed)
-    expert = TactilePlaceExpert(rng)
+    expert = TactilePlaceExpert(rng, senses_in_hand_offset=senses_in_hand_offset)
     frames = []
     while True:
         action = expert.act(env)

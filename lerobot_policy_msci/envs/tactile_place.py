@@ -9,7 +9,8 @@ y = +-``TARGET_Y``; an episode succeeds when the box rests, released, with its c
 What only touch reveals: the box's size, mass and friction are random per episode, and the scripted
 expert grasps it at a random offset along the fingers (world x). The front camera looks along +x, so
 that offset is depth in its image, which 96 x 96 pixels barely resolve; where the contact patch sits
-on the pads shows it directly, and the placement must make up for it (the target is a +-1 cm square).
+on the pads shows it directly, and the placement must make up for it: the box's centre must end within
++-5 mm of the target's, and the grasp offset is up to +-12 mm.
 
 Observations (LeRobot names after ``preprocess_observation``):
 - ``agent_pos`` -> ``observation.state``: hand x, y, z (m) and the finger opening (m);
@@ -148,7 +149,7 @@ class MsciTactilePlaceEnv(gym.Env):
     task_description = TASK_DESCRIPTION
 
     def __init__(self, observation_width: int = 96, observation_height: int = 96, render_width: int = 256,
-                 render_height: int = 256, success_tolerance: float = 0.01, tactile_full_scale_n: float = 0.3,
+                 render_height: int = 256, success_tolerance: float = 0.005, tactile_full_scale_n: float = 0.3,
                  render_mode: str = "rgb_array"):
         """The episode length is the TimeLimit that ``gym.make("msci/TactilePlace-v0", max_episode_steps=...)``
         puts around this env (200 by default)."""

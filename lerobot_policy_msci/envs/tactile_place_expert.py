@@ -23,9 +23,13 @@ RELEASE_CLEARANCE = 0.002  # the box's bottom above the table when the fingers o
 
 
 class TactilePlaceExpert:
-    def __init__(self, rng: np.random.Generator, max_grasp_offset: float = 0.008, speed: float = 0.2):
+    def __init__(self, rng: np.random.Generator, max_grasp_offset: float = 0.012, speed: float = 0.2,
+                 senses_in_hand_offset: bool = True):
+        """``senses_in_hand_offset=False`` places as if the box were centred between the fingers: what a
+        policy that cannot tell where the box sits in the grasp would do (the benchmark's baseline)."""
         self.target_index = int(rng.integers(2))
         self.grasp_offset = float(rng.uniform(-max_grasp_offset, max_grasp_offset))
+        self.senses_in_hand_offset = senses_in_hand_offset
         self.step_length = speed * CONTROL_DT
         self.phase = 0
         self.held = 0
@@ -42,7 +46,7 @@ class TactilePlaceExpert:
         hand = env.data.qpos[env._hand_qpos[:3]]
         grasp_z = max(half[2], PAD_HALF_WIDTH + 0.001)
         wide = min(0.08, 2 * half[1] + 0.03)
-        in_hand = hand[:2] - box[:2]
+        in_hand = hand[:2] - box[:2] if self.senses_in_hand_offset else np.zeros(2)
         over_target = env.targets[self.target_index] + in_hand
         phases = [
             (np.array([box[0] + self.grasp_offset, box[1], CARRY_Z]), wide, 0),  # above the box
