@@ -76,6 +76,22 @@ def test_observations_map_to_the_env_type_features(env):
     np.testing.assert_allclose(obs["agent_pos"], [0.0, 0.0, 0.1, 0.08], atol=1e-6)
 
 
+def test_hidden_box_properties_are_random_and_reach_the_physics(env):
+    inner = env.unwrapped
+    drawn = []
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        model, box = inner.model, inner.model.body("box").id
+        geom = inner.model.geom("box").id
+        np.testing.assert_array_equal(model.geom_size[geom], inner.box_half_size)
+        # The collision bounds follow the size, or the fingers would sink into a larger box.
+        np.testing.assert_array_equal(model.bvh_aabb[model.body_bvhadr[box], 3:], inner.box_half_size)
+        assert model.body_mass[box] == inner.box_mass and model.geom_friction[geom, 0] == inner.box_friction
+        assert inner.box_pose()[0][2] == pytest.approx(inner.box_half_size[2])
+        drawn.append((*inner.box_half_size, inner.box_mass, inner.box_friction))
+    assert all(a != b for a, b in zip(*drawn))
+
+
 def test_env_config_validates_its_fields():
     with pytest.raises(ValueError, match="episode_length must be >= 1"):
         MsciTactilePlaceEnvConfig(episode_length=0)

@@ -78,7 +78,7 @@ class MsciTactilePlaceEnvConfig(EnvConfig):
     msci sends the "tactile" keys to its tactile ResNet-18.
 
     Args:
-        episode_length: Steps per episode (20 per second); the scripted expert needs about 55.
+        episode_length: Steps per episode (20 per second); the scripted expert needs about 50.
         observation_width, observation_height: Size of the front camera image the policy sees.
         render_width, render_height: Size of the frames ``render()`` returns (lerobot-eval's videos).
         success_tolerance: How far (m, along x and y) the box's centre may lie from a target's centre.

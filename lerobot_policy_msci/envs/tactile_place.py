@@ -54,7 +54,7 @@ def tactile_pad_xml(name: str, pos: str, xyaxes: str) -> str:
     its -z. Bumps have contype 2 and conaffinity 0: they touch only geoms whose conaffinity has bit 2
     (the box), not the table or each other (two pads' bump pairs would cost the broad phase 65k checks
     per step); the backing plate is visual. The bumps are in geom group 3, which the env's cameras hide
-    (512 spheres would make software rendering about 100 times slower)."""
+    (drawing 512 spheres made an env step about 40 times slower with software rendering)."""
     radius = BUMP_SPACING / 2
     centres = -PAD_HALF_WIDTH + BUMP_SPACING * (np.arange(TAXELS) + 0.5)
     bumps = "\n".join(f'<geom type="sphere" size="{radius:.6f}" pos="{x:.6f} {y:.6f} {-radius:.6f}" contype="2" '
