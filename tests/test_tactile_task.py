@@ -131,7 +131,7 @@ def test_tactile_images_show_where_the_box_sits_in_the_grasp(env):
         while expert.phase < 4:
             _, _, _, _, info = env.step(expert.act(env))
         assert not info["is_success"]
-        in_hand = inner.box_pose()[0][0] - inner.data.qpos[inner.model.joint("hand_x").qposadr[0]]
+        in_hand = inner.box_pose()[0][0] - inner.hand_position()[0]
         half_x = inner.box_half_size[0]
         patch_centre = (max(in_hand - half_x, -PAD_HALF_WIDTH) + min(in_hand + half_x, PAD_HALF_WIDTH)) / 2
         for name, sign in (("tactile_left", 1), ("tactile_right", -1)):

@@ -230,6 +230,10 @@ class MsciTactilePlaceEnv(gym.Env):
         qpos = self.data.qpos[self._box_qpos:self._box_qpos + 7]
         return qpos[:3].copy(), qpos[3:].copy()
 
+    def hand_position(self) -> np.ndarray:
+        """The hand's x, y, z in m (the point midway between the pads' centres)."""
+        return self.data.qpos[self._hand_qpos[:3]].copy()
+
     def tactile(self, name: str) -> np.ndarray:
         """Pad ``name``'s (3, TAXELS, TAXELS) forces in N (see ``tactile_forces``)."""
         return tactile_forces(self.model, self.data, name)

@@ -43,7 +43,7 @@ class TactilePlaceExpert:
         """The current phase's hand goal (x, y, z), finger opening and hold steps."""
         box, _ = env.box_pose()
         half = env.box_half_size
-        hand = env.data.qpos[env._hand_qpos[:3]]
+        hand = env.hand_position()
         grasp_z = max(half[2], PAD_HALF_WIDTH + 0.001)
         wide = min(0.08, 2 * half[1] + 0.03)
         in_hand = hand[:2] - box[:2] if self.senses_in_hand_offset else np.zeros(2)
@@ -63,7 +63,7 @@ class TactilePlaceExpert:
     def act(self, env) -> np.ndarray:
         """The next action ``(x, y, z, opening)`` for the (unwrapped) env."""
         env = env.unwrapped
-        hand = env.data.qpos[env._hand_qpos[:3]]
+        hand = env.hand_position()
         if self.command is None:
             self.command = hand.copy()
         goal, opening, hold = self._goal(env)
