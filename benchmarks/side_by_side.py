@@ -6,6 +6,7 @@ One runner; every method is a configuration (the `lerobot-train` arguments it ad
 
     python benchmarks/side_by_side.py --task kitchen --suite main --seeds 0 1 2 --steps 4000 --eval-episodes 50
     python benchmarks/side_by_side.py --task kitchen --suite ablations --seeds 0 1 2
+    python benchmarks/side_by_side.py --task tactile_place --suite touch --seeds 0 1 2   # does touch help?
     python benchmarks/side_by_side.py --smoke        # a minute; what the test suite runs (2 methods, 2 steps)
 
 For each task it records the scripted expert's demos (`msci-record-demos`), then for each method and
@@ -73,6 +74,7 @@ DIFFUSION_SIZE = ("--policy.type=diffusion", "--policy.down_dims=[48,96,192]", "
 
 MAIN_METHODS = {
     "msci": Method((), nfe_variants(1, 2, 4, 10), "msci defaults: 4-8-2 consistency schedule, AGA"),
+    "msci_no_aga": Method(("--policy.use_aga=false",), nfe_variants(1), "msci with the two losses summed (AGA off)"),
     "shortcut": Method(("--policy.consistency_schedule=2", "--policy.use_aga=false"), nfe_variants(1, 2, 4, 10),
                        "the paper's Shortcut baseline: 2-step consistency targets, losses summed"),
     "flow_matching": Method(("--policy.training_objective=flow_matching", "--policy.use_aga=false"),
@@ -92,7 +94,14 @@ ABLATION_METHODS = {
     **{f"msci_c0_{c}": Method((f"--policy.aga_c_init={c}",), nfe_variants(1), f"initial c = {c}")
        for c in ("0.5", "0.01")},
 }
-SUITES = {"main": MAIN_METHODS, "ablations": ABLATION_METHODS}
+TACTILE_KEYS = ("observation.images.tactile_left", "observation.images.tactile_right")
+# Issue 5's evidence: the same demos with and without the finger pads' force maps.
+TOUCH_METHODS = {
+    "vision_tactile": Method((), nfe_variants(1), "front camera + both tactile pads + state, msci defaults"),
+    "vision_only": Method((f"--policy.excluded_observation_features=[{','.join(TACTILE_KEYS)}]",), nfe_variants(1),
+                          "front camera + state: the tactile images are excluded"),
+}
+SUITES = {"main": MAIN_METHODS, "ablations": ABLATION_METHODS, "touch": TOUCH_METHODS}
 
 
 @dataclass(frozen=True)
@@ -113,6 +122,8 @@ TASKS = {
     "pusht": Task(("--task", "pusht", "--obs-type", "environment_state_agent_pos"),
                   ("--env.type=pusht", "--env.obs_type=environment_state_agent_pos", "--eval.use_async_envs=false"),
                   "success", 300),
+    "tactile_place": Task(("--task", "tactile_place"), ("--env.type=msci_tactile_place", "--eval.use_async_envs=false"),
+                          "success", 200),
 }
 
 
@@ -124,9 +135,12 @@ def task_metrics(task: str, eval_info: dict) -> dict[str, float]:
 
         return kitchen_metrics_from_eval_info(eval_info)
     successes = [bool(s) for m in episodes for s in m["successes"]]
-    # gym-pusht's reward is coverage / 0.95 clipped to 1, so the max reward is the episode's best coverage.
-    max_rewards = [float(r) for m in episodes for r in m["max_rewards"]]
-    return {"success": sum(successes) / len(successes), "max_coverage": 0.95 * statistics.fmean(max_rewards)}
+    metrics = {"success": sum(successes) / len(successes)}
+    if task == "pusht":
+        # gym-pusht's reward is coverage / 0.95 clipped to 1, so the max reward is the episode's best coverage.
+        max_rewards = [float(r) for m in episodes for r in m["max_rewards"]]
+        metrics["max_coverage"] = 0.95 * statistics.fmean(max_rewards)
+    return metrics
 
 
 @dataclass
@@ -232,6 +246,33 @@ def episode_length(task: str, budget: Budget) -> int:
     return budget.episode_length or TASKS[task].episode_length
 
 
+def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, latencies: dict, seeds: list[int],
+                 headline: str) -> list[str]:
+    """The project's targets (issue 4), each reported as met or missed from this run's numbers."""
+    def score(name: str, label: str) -> float:
+        return statistics.fmean(evaluated[(name, label, s)][headline] for s in seeds)
+
+    def median_chunk(name: str, label: str) -> float:
+        return statistics.median(latencies[(name, label)]["chunk_ms"])
+
+    checks = []
+    if {"msci", "shortcut"} <= set(methods):
+        a, b = score("msci", "1 NFE"), score("shortcut", "1 NFE")
+        checks.append((f"msci 1 NFE {headline} >= Shortcut 1 NFE: {a:.3f} vs {b:.3f}", a >= b))
+    if {"msci", "diffusion"} <= set(methods):
+        a, b = score("msci", "1 NFE"), score("diffusion", "DDPM 100")
+        checks.append((f"msci 1 NFE within 2 points of diffusion DDPM 100: {a:.3f} vs {b:.3f}", a >= b - 0.02))
+        ratio = median_chunk("diffusion", "DDPM 100") / median_chunk("msci", "1 NFE")
+        checks.append((f"msci chunk latency >= 30x lower than diffusion DDPM 100: {ratio:.0f}x", ratio >= 30))
+    if {"msci", "flow_matching"} <= set(methods):
+        ratio = (statistics.fmean(trained[("msci", s)]["update_s"] for s in seeds)
+                 / statistics.fmean(trained[("flow_matching", s)]["update_s"] for s in seeds))
+        checks.append((f"an AGA training step <= 2.5x a plain flow-matching step: {ratio:.2f}x", ratio <= 2.5))
+    if not checks:
+        return []
+    return ["## Targets", "", *[f"- {'met' if ok else '**missed**'}: {text}" for text, ok in checks], ""]
+
+
 def mean_std(values: list[float]) -> tuple[float, float]:
     return statistics.fmean(values), (statistics.stdev(values) if len(values) > 1 else 0.0)
 
@@ -266,9 +307,11 @@ def main(argv: list[str] | None = None) -> int:
     budget = Budget(args.steps, args.batch_size, args.eval_episodes, args.eval_batch_size, args.demo_episodes,
                     args.latency_chunks, args.lr, args.warmup)
     if args.smoke:
-        # The first variant of msci and of diffusion, one seed, 2 steps, one 20-step episode.
-        methods = {k: Method(MAIN_METHODS[k].train_args, MAIN_METHODS[k].variants[:1], MAIN_METHODS[k].description,
-                             MAIN_METHODS[k].family) for k in ("msci", "diffusion")}
+        # Two methods (msci and diffusion for the main suite), their first variant, one seed, 2 steps,
+        # one 20-step episode.
+        names = ("msci", "diffusion") if args.suite == "main" else tuple(methods)[:2]
+        methods = {k: Method(methods[k].train_args, methods[k].variants[:1], methods[k].description,
+                             methods[k].family) for k in names}
         args.seeds = [0]
         budget = Budget(2, 4, 1, 1, 2, 2, 1e-4, 1, 20, ("--policy.horizon=8", "--policy.n_action_steps=4",
                                                         "--policy.drop_n_last_frames=3"))
@@ -337,6 +380,7 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
                           f" | {statistics.fmean(r['samples_per_s'] for r in runs):.0f}"
                           f" | {statistics.fmean(r['train_s'] for r in runs) / 60:.1f}"
                           f" | {max(r['peak_rss_mib'] for r in runs):,} |")
+    targets = target_lines(methods, trained, evaluated, latencies, seeds, task.headline)
     lines = header_lines(f"Side by side on {args.task} ({args.suite})", args.smoke, command, [
         f"budget: {budget.steps} training steps at batch {budget.batch_size} (lr {budget.lr}, warm-up {budget.warmup}),"
         f" seeds {seeds}, {budget.eval_episodes} evaluation episodes of {episode_length(args.task, budget)} steps per"
@@ -357,6 +401,7 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
         "|---|---|" + "---|" * (len(metric_names) + 3),
         *rows,
         "",
+        *targets,
         "## Training cost",
         "",
         "| method | parameters | update (ms / step) | samples / s | train time (min) | peak RSS (MiB) |",

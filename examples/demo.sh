@@ -9,7 +9,7 @@ set -euo pipefail
 
 OUT=${OUT:-outputs/demo}
 DEMO_EPISODES=${DEMO_EPISODES:-40}
-STEPS=${STEPS:-4000}
+STEPS=${STEPS:-3000}
 EVAL_EPISODES=${EVAL_EPISODES:-50}
 export MUJOCO_GL=${MUJOCO_GL:-egl} HF_HUB_OFFLINE=1
 # Two cores: one for the training loop, one for the data-loading worker.

@@ -42,13 +42,20 @@ class MsciConfig(PreTrainedConfig):
             (for example resnet18-f37072fd.pth). None means random initialisation; nothing is downloaded.
         use_group_norm: Replace the ResNet's BatchNorm with GroupNorm (16 channels per group). Must be
             False when loading pretrained weights.
-        crop_shape: Optional (H, W) crop applied to every image before the ResNet; random while training
-            when `crop_is_random`, centred at inference.
+        crop_shape: Optional (H, W) crop applied to every camera image (not to tactile ones) before the
+            ResNet; random while training when `crop_is_random`, centred at inference.
         crop_is_random: See `crop_shape`.
         spatial_softmax_num_keypoints: Keypoints extracted from each ResNet feature map.
         tactile_feature_keys: Image features that are tactile images (GelSight frames, simulated force
             maps); they get their own ResNet-18, separate from the cameras'. None means every image key
-            whose name contains "tactile".
+            whose name contains "tactile". `crop_shape` applies to the cameras only.
+        excluded_observation_features: Observation features of the dataset and env that this policy does
+            not use, for example the tactile images to train a vision-only policy on a vision+tactile
+            dataset. They are removed from `input_features` and ignored at inference; any other extra
+            observation feature at inference is still an error.
+        tactile_min_size: Tactile images whose shorter side is below this (a 3x16x16 force map) are
+            upsampled bilinearly to it before their ResNet-18, which divides the size by 32; larger ones
+            (GelSight frames) are used as they are.
         obs_token_dim: Width of the observation tokens and of the fusion transformer.
         fusion_num_layers: Layers of the transformer that fuses state and image tokens.
         fusion_num_heads: Attention heads of the fusion transformer.
@@ -123,6 +130,8 @@ class MsciConfig(PreTrainedConfig):
     crop_is_random: bool = True
     spatial_softmax_num_keypoints: int = 32
     tactile_feature_keys: list[str] | None = None
+    tactile_min_size: int = 64
+    excluded_observation_features: list[str] = field(default_factory=list)
     obs_token_dim: int = 256
     fusion_num_layers: int = 2
     fusion_num_heads: int = 4
@@ -191,6 +200,7 @@ class MsciConfig(PreTrainedConfig):
                 len(self.crop_shape) == 2 and all(int(s) > 0 for s in self.crop_shape),
                 "crop_shape", "a pair of positive integers (H, W) or None", self.crop_shape,
             )
+        _require(self.tactile_min_size >= 0, "tactile_min_size", ">= 0", self.tactile_min_size)
         for name in ("spatial_softmax_num_keypoints", "obs_token_dim", "fusion_num_layers", "fusion_num_heads",
                      "hidden_dim", "num_heads", "num_encoder_layers"):
             _require(getattr(self, name) >= 1, name, ">= 1", getattr(self, name))
@@ -246,6 +256,10 @@ class MsciConfig(PreTrainedConfig):
         return CosineAnnealingWithWarmupSchedulerConfig(num_warmup_steps=self.scheduler_warmup_steps)
 
     def validate_features(self) -> None:
+        for key in self.excluded_observation_features:
+            if not key.startswith("observation."):
+                raise ValueError(f"excluded_observation_features: {key!r} is not an observation feature key")
+            self.input_features.pop(key, None)
         if self.action_feature is None:
             raise ValueError(f"msci needs an 'action' output feature; got output features {list(self.output_features)}")
         if len(self.action_feature.shape) != 1:
@@ -262,7 +276,7 @@ class MsciConfig(PreTrainedConfig):
         for key, ft in self.image_features.items():
             if len(ft.shape) != 3:
                 raise ValueError(f"{key}: expected an image feature of shape (C, H, W), got {ft.shape}")
-            if self.crop_shape is not None and (self.crop_shape[0] > ft.shape[1] or self.crop_shape[1] > ft.shape[2]):
+            if key not in self.tactile_features and self.crop_shape is not None and (self.crop_shape[0] > ft.shape[1] or self.crop_shape[1] > ft.shape[2]):
                 raise ValueError(f"crop_shape {tuple(self.crop_shape)} must fit in {key} of shape {ft.shape}")
 
     @property

@@ -59,11 +59,14 @@ class ImageEncoder(nn.Module):
     features (what is there), and a linear layer to the token width. The pooled features matter for
     small images, whose feature map can be a single cell where keypoints carry nothing.
 
-    An optional crop (random while training, centred at inference) is applied first.
+    An optional crop (random while training, centred at inference) is applied first. Images whose
+    shorter side is below ``min_size`` (a 16x16 simulated force map) are first upsampled bilinearly to
+    it, so that the feature map keeps a few cells for the keypoints instead of collapsing to one.
     """
 
     def __init__(self, in_channels: int, token_dim: int, num_keypoints: int, use_group_norm: bool,
-                 pretrained_weights_path: str | None, crop_shape: tuple[int, int] | None, crop_is_random: bool):
+                 pretrained_weights_path: str | None, crop_shape: tuple[int, int] | None, crop_is_random: bool,
+                 min_size: int = 0):
         super().__init__()
         self.in_channels = in_channels
         self.trunk = make_resnet18_trunk(use_group_norm, pretrained_weights_path)
@@ -75,6 +78,7 @@ class ImageEncoder(nn.Module):
         self.out = nn.Sequential(nn.Linear(2 * num_keypoints + 512, token_dim), nn.SiLU())
         self.crop_shape = tuple(crop_shape) if crop_shape else None
         self.crop_is_random = crop_is_random
+        self.min_size = min_size
 
     def _crop(self, x: Tensor) -> Tensor:
         if self.crop_shape is None:
@@ -85,6 +89,10 @@ class ImageEncoder(nn.Module):
 
     def forward(self, images: Tensor) -> Tensor:
         """(N, C, H, W) -> (N, token_dim)."""
+        shorter = min(images.shape[-2:])
+        if shorter < self.min_size:
+            scale = self.min_size / shorter
+            images = F.interpolate(images, scale_factor=scale, mode="bilinear", align_corners=False)
         features = self.trunk(self._crop(images))
         return self.out(torch.cat([self.keypoints(features), features.mean(dim=(2, 3))], dim=-1))
 
@@ -96,13 +104,16 @@ class ObservationEncoder(nn.Module):
         state_dims: feature key -> dimension, for each state-like input (robot and environment state).
         image_shapes: feature key -> (C, H, W).
         image_modalities: feature key -> modality name; keys of one modality share a ResNet-18.
+        crop_shape: applied to the "vision" modality only (a camera crop does not fit a tactile map).
+        tactile_min_size: images of the "tactile" modality with a shorter side below this are upsampled
+            to it before their ResNet-18 (see ``ImageEncoder``); GelSight-sized frames are left as they are.
     """
 
     def __init__(self, state_dims: Mapping[str, int], image_shapes: Mapping[str, tuple[int, int, int]],
                  image_modalities: Mapping[str, str], n_obs_steps: int, token_dim: int, num_layers: int,
                  num_heads: int, num_keypoints: int = 32, use_group_norm: bool = True,
                  pretrained_weights_path: str | None = None, crop_shape: tuple[int, int] | None = None,
-                 crop_is_random: bool = True, dropout: float = 0.0):
+                 crop_is_random: bool = True, dropout: float = 0.0, tactile_min_size: int = 64):
         super().__init__()
         if not state_dims and not image_shapes:
             raise ValueError("ObservationEncoder needs at least one state or image input")
@@ -132,7 +143,8 @@ class ObservationEncoder(nn.Module):
                 )
         self.image_encoders = nn.ModuleDict({
             modality: ImageEncoder(channels[modality], token_dim, num_keypoints, use_group_norm,
-                                   pretrained_weights_path, crop_shape, crop_is_random)
+                                   pretrained_weights_path, crop_shape if modality == "vision" else None,
+                                   crop_is_random, tactile_min_size if modality == "tactile" else 0)
             for modality in modalities
         })
         num_sources = len(self.state_keys) + len(self.image_keys)

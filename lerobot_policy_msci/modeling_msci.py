@@ -188,7 +188,8 @@ class MsciPolicy(PreTrainedPolicy):
     def _check_keys(self, batch: dict[str, Tensor], allow_extra: bool = True) -> None:
         present = sorted(k for k in batch if isinstance(k, str) and k.startswith(OBS_PREFIX))
         missing = [key for key in self.observation_keys if key not in batch]
-        extra = [key for key in present if key not in self.observation_keys]
+        ignored = set(self.config.excluded_observation_features)
+        extra = [key for key in present if key not in self.observation_keys and key not in ignored]
         if missing or (extra and not allow_extra):
             raise KeyError(
                 f"msci: observation features do not match the policy's: missing {missing}, extra {extra}; "
@@ -289,6 +290,7 @@ class MsciModel(nn.Module):
             crop_shape=config.crop_shape,
             crop_is_random=config.crop_is_random,
             dropout=config.dropout,
+            tactile_min_size=config.tactile_min_size,
         )
         self.velocity = UDiT1d(action_dim, self.obs_encoder.output_dim, config.hidden_dim, config.num_heads,
                                config.num_encoder_layers, config.mlp_ratio, config.dropout)

@@ -84,3 +84,22 @@ def test_side_by_side_smoke_trains_evaluates_and_tables_msci_and_diffusion(tmp_p
     assert raw["latency"]["msci/1 NFE"]["parameters"] < raw["latency"]["diffusion/DDPM 100"]["parameters"] * 2
     for plot in ("sbs_success_vs_nfe.png", "sbs_latency.png"):
         assert (tmp_path / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_images(tmp_path):
+    """The vision+tactile evidence run at smoke size: lerobot-train on recorded msci_tactile_place demos
+    with the tactile pads and with them excluded, then lerobot-eval on the env type."""
+    import side_by_side
+
+    out = tmp_path / "touch.md"
+    argv = ["--smoke", "--task", "tactile_place", "--suite", "touch", "--work-dir", str(tmp_path / "work"),
+            "--out", str(out)]
+    assert side_by_side.main(argv) == 0
+    text = out.read_text()
+    assert "| vision_tactile | 1 NFE |" in text and "| vision_only | 1 NFE |" in text
+    configs = {name: json.loads((tmp_path / "work" / "train" / name / "seed0" / "checkpoints" / "last"
+                                 / "pretrained_model" / "config.json").read_text()) for name in ("vision_tactile", "vision_only")}
+    tactile = set(side_by_side.TACTILE_KEYS)
+    assert tactile <= set(configs["vision_tactile"]["input_features"])
+    assert not tactile & set(configs["vision_only"]["input_features"])
+    assert "observation.images.front" in configs["vision_only"]["input_features"]

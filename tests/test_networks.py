@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from lerobot_policy_msci.encoders import ObservationEncoder
+from lerobot_policy_msci.encoders import ImageEncoder, ObservationEncoder
 from lerobot_policy_msci.udit1d import UDiT1d, apply_rotary, rotary_tables
 
 
@@ -102,3 +102,48 @@ def test_encoder_handles_non_rgb_images():
     enc = _encoder(channels=1)
     obs = {"observation.state": torch.randn(2, 2, 4), "observation.images.a": torch.rand(2, 2, 1, 32, 32)}
     assert enc(obs).shape == (2, 32)
+
+
+def _visuotactile_encoder(n_obs_steps, cameras, tactile, crop_shape=None):
+    keys = {**{k: (3, 32, 32) for k in cameras}, **{k: (3, 16, 16) for k in tactile}}
+    return ObservationEncoder(
+        state_dims={"observation.state": 4}, image_shapes=keys,
+        image_modalities={k: "tactile" if k in tactile else "vision" for k in keys},
+        n_obs_steps=n_obs_steps, token_dim=32, num_layers=1, num_heads=4, num_keypoints=8, crop_shape=crop_shape,
+    )
+
+
+@pytest.mark.parametrize("n_obs_steps", [1, 2])
+@pytest.mark.parametrize(("cameras", "tactile"), [
+    (("observation.images.front",), ("observation.images.tactile_left",)),
+    (("observation.images.front", "observation.images.wrist"),
+     ("observation.images.tactile_left", "observation.images.tactile_right")),
+])
+def test_visuotactile_fusion_shapes_one_token_per_source_and_step(n_obs_steps, cameras, tactile):
+    enc = _visuotactile_encoder(n_obs_steps, cameras, tactile, crop_shape=(28, 28))
+    assert sorted(enc.image_encoders) == ["tactile", "vision"]
+    # The camera crop is not applied to 16x16 tactile maps, which are upsampled to 64 instead.
+    assert enc.image_encoders["vision"].crop_shape == (28, 28) and enc.image_encoders["tactile"].crop_shape is None
+    fused_lengths = []
+    enc.fusion.register_forward_pre_hook(lambda module, args: fused_lengths.append(args[0].shape[1]))
+    obs = {"observation.state": torch.randn(3, n_obs_steps, 4)}
+    obs.update({k: torch.rand(3, n_obs_steps, 3, 32, 32) for k in cameras})
+    obs.update({k: torch.rand(3, n_obs_steps, 3, 16, 16) for k in tactile})
+    assert enc(obs).shape == (3, 32)
+    assert fused_lengths == [1 + n_obs_steps * (1 + len(cameras) + len(tactile))]  # read-out + tokens
+
+
+def test_small_tactile_maps_are_upsampled_so_keypoints_see_where_the_contact_is():
+    enc = _visuotactile_encoder(1, ("observation.images.front",), ("observation.images.tactile_left",)).eval()
+    tactile = enc.image_encoders["tactile"]
+    feature_sizes = []
+    tactile.keypoints.register_forward_pre_hook(lambda module, args: feature_sizes.append(tuple(args[0].shape[-2:])))
+    left, right = torch.zeros(1, 3, 16, 16), torch.zeros(1, 3, 16, 16)
+    left[..., 4:8, 2:6], right[..., 4:8, 10:14] = 1.0, 1.0
+    assert not torch.allclose(tactile(left), tactile(right))
+    assert feature_sizes[0] == (2, 2)  # 16 -> 64 -> 2x2 cells, not a single one
+    gelsight = ImageEncoder(3, 32, 8, True, None, None, True, min_size=64)
+    sizes = []
+    gelsight.keypoints.register_forward_pre_hook(lambda module, args: sizes.append(tuple(args[0].shape[-2:])))
+    gelsight(torch.rand(1, 3, 96, 128))
+    assert sizes == [(3, 4)]  # large frames are not resized

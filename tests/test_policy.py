@@ -216,3 +216,20 @@ def test_meanflow_objective_trains_the_average_velocity_and_samples_in_one_step(
     assert policy.model.obs_encoder.parameters().__next__().grad is not None
     policy.eval()
     assert policy.predict_action_chunk(_frame()).shape == (1, policy.config.n_action_steps, 2)
+
+
+def test_excluded_observation_features_are_not_inputs_and_are_ignored_at_inference():
+    tactile = "observation.images.tactile_left"
+    policy = _policy(excluded_observation_features=[tactile],
+                     input_features={STATE: PolicyFeature(FeatureType.STATE, (4,)),
+                                     CAM: PolicyFeature(FeatureType.VISUAL, (3, 32, 32)),
+                                     tactile: PolicyFeature(FeatureType.VISUAL, (3, 16, 16))}).eval()
+    assert tactile not in policy.config.input_features and list(policy.model.obs_encoder.image_encoders) == ["vision"]
+    frame = {**_frame(), tactile: torch.rand(1, 3, 16, 16)}
+    assert policy.select_action(frame).shape == (1, 2)
+    # Only the excluded feature is ignored: another extra one is still refused.
+    policy.reset()
+    with pytest.raises(KeyError, match=r"extra \['observation.images.wrist'\]"):
+        policy.select_action({**frame, "observation.images.wrist": torch.rand(1, 3, 32, 32)})
+    with pytest.raises(ValueError, match="'action' is not an observation feature key"):
+        _policy(excluded_observation_features=["action"])
