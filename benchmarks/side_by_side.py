@@ -74,7 +74,7 @@ DIFFUSION_SIZE = ("--policy.type=diffusion", "--policy.down_dims=[48,96,192]", "
 
 MAIN_METHODS = {
     "msci": Method((), nfe_variants(1, 2, 4, 10), "msci defaults: 4-8-2 consistency schedule, AGA"),
-    "msci_no_aga": Method(("--policy.use_aga=false",), nfe_variants(1), "msci with the two losses summed (AGA off)"),
+    "msci_no_aga": Method(("--policy.use_aga=false",), nfe_variants(1, 10), "msci with the two losses summed (AGA off)"),
     "shortcut": Method(("--policy.consistency_schedule=2", "--policy.use_aga=false"), nfe_variants(1, 2, 4, 10),
                        "the paper's Shortcut baseline: 2-step consistency targets, losses summed"),
     "flow_matching": Method(("--policy.training_objective=flow_matching", "--policy.use_aga=false"),

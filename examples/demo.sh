@@ -5,12 +5,15 @@
 #
 #   bash examples/demo.sh                      # defaults measured in the README (2-core CPU)
 #   STEPS=500 EVAL_EPISODES=10 bash examples/demo.sh   # a quicker, weaker run
+#   (also DEMO_EPISODES, EPISODE_LENGTH, LATENCY_CHUNKS, OUT)
 set -euo pipefail
 
 OUT=${OUT:-outputs/demo}
 DEMO_EPISODES=${DEMO_EPISODES:-40}
 STEPS=${STEPS:-3000}
 EVAL_EPISODES=${EVAL_EPISODES:-50}
+EPISODE_LENGTH=${EPISODE_LENGTH:-450}
+LATENCY_CHUNKS=${LATENCY_CHUNKS:-100}
 export MUJOCO_GL=${MUJOCO_GL:-egl} HF_HUB_OFFLINE=1
 # Two cores: one for the training loop, one for the data-loading worker.
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
@@ -40,12 +43,12 @@ CKPT="$OUT/train/checkpoints/last/pretrained_model"
 say "3/4 evaluating $EVAL_EPISODES episodes at 1 NFE with lerobot-eval"
 rm -rf "$OUT/eval"
 lerobot-eval --policy.path="$CKPT" --policy.device=cpu \
-  --env.type=msci_kitchen --env.render_width=96 --env.render_height=96 \
-  --eval.n_episodes="$EVAL_EPISODES" --eval.batch_size=10 --eval.use_async_envs=false \
+  --env.type=msci_kitchen --env.episode_length="$EPISODE_LENGTH" --env.render_width=96 --env.render_height=96 \
+  --eval.n_episodes="$EVAL_EPISODES" --eval.batch_size=$(( EVAL_EPISODES < 10 ? EVAL_EPISODES : 10 )) --eval.use_async_envs=false \
   --output_dir="$OUT/eval"
 
 say "4/4 results"
 echo "Kitchen, $EVAL_EPISODES episodes, 1 NFE (p_k = fraction of episodes completing at least k of the 4 subtasks):"
 msci-kitchen-metrics "$OUT/eval/eval_info.json"
-python "$(dirname "$0")/../benchmarks/inference_latency.py" --checkpoint "$CKPT" --chunks 100
+python "$(dirname "$0")/../benchmarks/inference_latency.py" --checkpoint "$CKPT" --chunks "$LATENCY_CHUNKS"
 say "done in $(( ($(date +%s) - start) / 60 )) min; videos of 10 episodes in $OUT/eval/videos"
