@@ -287,6 +287,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--task", choices=list(TASKS), default="kitchen")
     parser.add_argument("--suite", choices=list(SUITES), default="main")
     parser.add_argument("--methods", nargs="*", default=None, help="a subset of the suite's methods")
+    parser.add_argument("--variants", nargs="*", default=None,
+                        help='evaluate only the variants with these labels, e.g. "1 NFE" "DDPM 100"')
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=4000)
     parser.add_argument("--batch-size", type=int, default=64)
@@ -320,6 +322,12 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             raise SystemExit(f"--methods: {unknown} are not in suite {args.suite!r}: {list(methods)}")
         methods = {k: methods[k] for k in args.methods}
+    if args.variants:
+        methods = {k: Method(m.train_args, tuple(v for v in m.variants if v.label in args.variants), m.description,
+                             m.family) for k, m in methods.items()}
+        empty = sorted(k for k, m in methods.items() if not m.variants)
+        if empty:
+            raise SystemExit(f"--variants {args.variants}: methods {empty} have none of them")
     work = args.work_dir or Path("outputs/side_by_side") / (args.task + ("_smoke" if args.smoke else ""))
     if args.fresh:
         shutil.rmtree(work / "train", ignore_errors=True)

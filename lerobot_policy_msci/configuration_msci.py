@@ -72,6 +72,9 @@ class MsciConfig(PreTrainedConfig):
             (MeanFlow's JVP-based average-velocity objective on the same network, with codebook noise;
             the concurrent one-step baseline). The baselines need use_aga=False (they have one loss);
             "meanflow" does not support do_mask_loss_for_padding.
+        meanflow_adaptive_weight_power: MeanFlow's adaptive loss weight: each sample's squared error e is
+            weighted by sg(1/(e + 1e-3)^p). MeanFlow uses p = 1; with p = 0 (plain MSE) its training
+            diverged on Kitchen here (loss 1.0 -> 9700 within 700 steps at lr 5e-4).
         num_step_levels: Step sizes for the consistency targets are d = 2^-i for i up to this number
             (7 means d down to 1/128, as in the Shortcut model).
         consistency_fraction: Fraction of each batch that is used for the multi-step consistency loss;
@@ -145,6 +148,7 @@ class MsciConfig(PreTrainedConfig):
 
     # Shortcut schedule and multi-step consistency.
     training_objective: str = "msci"
+    meanflow_adaptive_weight_power: float = 1.0
     num_step_levels: int = 7
     consistency_fraction: float = 0.25
     consistency_schedule: str = "4-8-2"
@@ -219,6 +223,8 @@ class MsciConfig(PreTrainedConfig):
                  self.use_aga)
         _require(self.training_objective != "meanflow" or not self.do_mask_loss_for_padding,
                  "do_mask_loss_for_padding", "False with training_objective='meanflow'", self.do_mask_loss_for_padding)
+        _require(self.meanflow_adaptive_weight_power >= 0.0, "meanflow_adaptive_weight_power", ">= 0",
+                 self.meanflow_adaptive_weight_power)
         _require(self.consistency_schedule in CONSISTENCY_SCHEDULES, "consistency_schedule",
                  f"one of {list(CONSISTENCY_SCHEDULES)}", self.consistency_schedule)
         max_k = max(CONSISTENCY_SCHEDULES[self.consistency_schedule])

@@ -338,7 +338,9 @@ class MsciModel(nn.Module):
             # Codebook noise, as at inference: the one-step map is learned from the prior it is sampled from.
             x0 = self.codebook.sample(actions.shape[0], generator).to(actions.dtype)
             t, d = sample_meanflow_times(actions.shape[0], generator=generator, device=actions.device)
-            return {"loss_meanflow": meanflow_loss(lambda x, tt, dd: self.velocity(x, tt, dd, cond), x0, actions, t, d)}
+            loss = meanflow_loss(lambda x, tt, dd: self.velocity(x, tt, dd, cond), x0, actions, t, d,
+                                 self.config.meanflow_adaptive_weight_power)
+            return {"loss_meanflow": loss}
         return self._msci_losses(cond, actions, step_count, valid, generator)
 
     def _msci_losses(self, cond: Tensor, actions: Tensor, step_count: int, valid: Tensor | None,

@@ -29,6 +29,7 @@ from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
         ("training_objective", "ddpm", "training_objective must be one of"),
         ("training_objective", "flow_matching", "use_aga must be False with training_objective='flow_matching'"),
         ("training_objective", "meanflow", "use_aga must be False with training_objective='meanflow'"),
+        ("meanflow_adaptive_weight_power", -1.0, "meanflow_adaptive_weight_power must be >= 0"),
     ],
 )
 def test_invalid_values_are_rejected_with_the_field_name(field, value, message):
