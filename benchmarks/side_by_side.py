@@ -247,30 +247,49 @@ def episode_length(task: str, budget: Budget) -> int:
 
 
 def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, latencies: dict, seeds: list[int],
-                 headline: str) -> list[str]:
-    """The project's targets (issue 4), each reported as met or missed from this run's numbers."""
-    def score(name: str, label: str) -> float:
-        return statistics.fmean(evaluated[(name, label, s)][headline] for s in seeds)
+                 metric_names: list[str]) -> list[str]:
+    """The project's targets (issue 4), each reported as met or missed from this run's numbers. Success
+    targets are checked on every metric of the task; one where both sides are 0 everywhere shows nothing."""
+    def scores(name: str, label: str) -> dict[str, float]:
+        return {m: statistics.fmean(evaluated[(name, label, s)][m] for s in seeds) for m in metric_names}
+
+    def compare(text: str, a: dict[str, float], b: dict[str, float], margin: float) -> tuple[str, str]:
+        values = ", ".join(f"{m} {a[m]:.3f} vs {b[m]:.3f}" for m in metric_names)
+        if not any(a.values()) and not any(b.values()):
+            return "not shown (both 0 on every metric)", f"{text}: {values}"
+        return ("met" if all(a[m] >= b[m] - margin for m in metric_names) else "**missed**"), f"{text}: {values}"
 
     def median_chunk(name: str, label: str) -> float:
         return statistics.median(latencies[(name, label)]["chunk_ms"])
 
     checks = []
     if {"msci", "shortcut"} <= set(methods):
-        a, b = score("msci", "1 NFE"), score("shortcut", "1 NFE")
-        checks.append((f"msci 1 NFE {headline} >= Shortcut 1 NFE: {a:.3f} vs {b:.3f}", a >= b))
+        checks.append(compare("msci 1 NFE >= Shortcut 1 NFE", scores("msci", "1 NFE"), scores("shortcut", "1 NFE"), 0.0))
     if {"msci", "diffusion"} <= set(methods):
-        a, b = score("msci", "1 NFE"), score("diffusion", "DDPM 100")
-        checks.append((f"msci 1 NFE within 2 points of diffusion DDPM 100: {a:.3f} vs {b:.3f}", a >= b - 0.02))
+        checks.append(compare("msci 1 NFE within 2 points of diffusion DDPM 100", scores("msci", "1 NFE"),
+                              scores("diffusion", "DDPM 100"), 0.02))
         ratio = median_chunk("diffusion", "DDPM 100") / median_chunk("msci", "1 NFE")
-        checks.append((f"msci chunk latency >= 30x lower than diffusion DDPM 100: {ratio:.0f}x", ratio >= 30))
+        checks.append(("met" if ratio >= 30 else "**missed**",
+                       f"msci chunk latency >= 30x lower than diffusion DDPM 100: {ratio:.0f}x"))
     if {"msci", "flow_matching"} <= set(methods):
         ratio = (statistics.fmean(trained[("msci", s)]["update_s"] for s in seeds)
                  / statistics.fmean(trained[("flow_matching", s)]["update_s"] for s in seeds))
-        checks.append((f"an AGA training step <= 2.5x a plain flow-matching step: {ratio:.2f}x", ratio <= 2.5))
+        checks.append(("met" if ratio <= 2.5 else "**missed**",
+                       f"an AGA training step <= 2.5x a plain flow-matching step: {ratio:.2f}x"))
     if not checks:
         return []
-    return ["## Targets", "", *[f"- {'met' if ok else '**missed**'}: {text}" for text, ok in checks], ""]
+    return ["## Targets", "", *[f"- {verdict}: {text}" for verdict, text in checks], ""]
+
+
+def measure_latency(name: str, variant: EvalVariant, seed: int, work: Path, budget: Budget) -> dict:
+    done = work / "latency" / name / f"{variant.label.replace(' ', '_')}_seed{seed}_{budget.latency_chunks}.json"
+    if done.is_file():
+        return json.loads(done.read_text())
+    result = checkpoint_latency(checkpoint_dir(work / "train" / name / f"seed{seed}"), variant.args,
+                                budget.latency_chunks)
+    done.parent.mkdir(parents=True, exist_ok=True)
+    done.write_text(json.dumps(result))
+    return result
 
 
 def mean_std(values: list[float]) -> tuple[float, float]:
@@ -330,8 +349,8 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"--variants {args.variants}: methods {empty} have none of them")
     work = args.work_dir or Path("outputs/side_by_side") / (args.task + ("_smoke" if args.smoke else ""))
     if args.fresh:
-        shutil.rmtree(work / "train", ignore_errors=True)
-        shutil.rmtree(work / "eval", ignore_errors=True)
+        for stage in ("train", "eval", "latency"):
+            shutil.rmtree(work / stage, ignore_errors=True)
     work.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     demos = record_demos(args.task, work, budget)
@@ -355,8 +374,7 @@ def main(argv: list[str] | None = None) -> int:
     latencies = {}
     for name in tqdm(methods, desc="latency"):
         for variant in methods[name].variants:
-            latencies[(name, variant.label)] = checkpoint_latency(
-                checkpoint_dir(work / "train" / name / f"seed{args.seeds[0]}"), variant.args, budget.latency_chunks)
+            latencies[(name, variant.label)] = measure_latency(name, variant, args.seeds[0], work, budget)
     elapsed = time.perf_counter() - started
     write_report(args, methods, budget, trained, evaluated, latencies, elapsed, argv)
     return 0
@@ -388,7 +406,7 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
                           f" | {statistics.fmean(r['samples_per_s'] for r in runs):.0f}"
                           f" | {statistics.fmean(r['train_s'] for r in runs) / 60:.1f}"
                           f" | {max(r['peak_rss_mib'] for r in runs):,} |")
-    targets = target_lines(methods, trained, evaluated, latencies, seeds, task.headline)
+    targets = target_lines(methods, trained, evaluated, latencies, seeds, metric_names)
     lines = header_lines(f"Side by side on {args.task} ({args.suite})", args.smoke, command, [
         f"budget: {budget.steps} training steps at batch {budget.batch_size} (lr {budget.lr}, warm-up {budget.warmup}),"
         f" seeds {seeds}, {budget.eval_episodes} evaluation episodes of {episode_length(args.task, budget)} steps per"
@@ -396,7 +414,9 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
         f" variant, {budget.latency_chunks} timed chunks per variant; trainings and evaluations {args.jobs} at a"
         " time with 1 thread each",
         f"demos: `msci-record-demos {' '.join(task.record_args)} --episodes {budget.demo_episodes}` (successes kept)",
-        f"wall time of this run: {elapsed / 60:.1f} min (finished runs of an earlier invocation are reused)",
+        f"wall time of this invocation: {elapsed / 60:.1f} min; finished runs of earlier invocations in the work dir"
+        f" are reused. Recorded process time: training {sum(r['train_s'] for r in trained.values()) / 60:.0f} min,"
+        f" evaluation {sum(r['eval_s'] for r in evaluated.values()) / 60:.0f} min (jobs ran {args.jobs} at a time)",
         f"msci-family size: `{' '.join(MSCI_SIZE)}`; diffusion size: `{' '.join(DIFFUSION_SIZE)}`",
     ]) + [
         "## Success and latency",
