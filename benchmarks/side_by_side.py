@@ -22,6 +22,7 @@ import argparse
 import json
 import os
 import re
+import shlex
 import shutil
 import statistics
 import subprocess
@@ -387,7 +388,7 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
     metric_names.sort()
     suffix = f"{args.task}_{args.suite}" + ("_smoke" if args.smoke else "")
     out = args.out or RESULTS / f"side_by_side_{suffix}.md"
-    command = "python benchmarks/side_by_side.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = "python benchmarks/side_by_side.py " + shlex.join(argv if argv is not None else sys.argv[1:])
     seeds = args.seeds
 
     rows = []
