@@ -130,11 +130,11 @@ TASKS = {
 
 def task_metrics(task: str, eval_info: dict) -> dict[str, float]:
     """The task's metrics from a `lerobot-eval` eval_info.json."""
-    episodes = [m for entry in eval_info["per_task"] for m in [entry["metrics"]]]
     if task == "kitchen":
         from lerobot_policy_msci.envs.kitchen import kitchen_metrics_from_eval_info
 
         return kitchen_metrics_from_eval_info(eval_info)
+    episodes = [entry["metrics"] for entry in eval_info["per_task"]]
     successes = [bool(s) for m in episodes for s in m["successes"]]
     metrics = {"success": sum(successes) / len(successes)}
     if task == "pusht":
