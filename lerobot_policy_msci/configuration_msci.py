@@ -84,6 +84,11 @@ class MsciConfig(PreTrainedConfig):
             best average in the paper.
         consistency_schedule_steps: Number of training steps over which a multi-phase schedule is split
             into equal phases; after it the last phase continues. Set it to your `--steps`.
+        ground_finest_teacher_step: Ask the consistency teacher for the flow-matching velocity (d = 0)
+            where it would be asked for the finest step size 2^-num_step_levels, which no loss trains
+            (the Shortcut model's reference code does the same: its finest level is its flow-matching
+            level). False conditions the teacher on that untrained step size, as the paper's
+            Algorithm 1 reads literally.
         use_ema_targets: Compute the consistency targets with an exponential moving average of the
             velocity network instead of the online one. The paper uses the model itself (False).
         ema_decay: Decay of that moving average.
@@ -153,6 +158,7 @@ class MsciConfig(PreTrainedConfig):
     consistency_fraction: float = 0.25
     consistency_schedule: str = "4-8-2"
     consistency_schedule_steps: int = 100_000
+    ground_finest_teacher_step: bool = True
     use_ema_targets: bool = False
     ema_decay: float = 0.999
 

@@ -36,6 +36,7 @@ from .shortcut import (
     interpolate,
     multi_step_targets,
     sample_consistency_times,
+    teacher_step_size,
 )
 from .udit1d import UDiT1d
 
@@ -363,7 +364,13 @@ class MsciModel(nn.Module):
         cond_mc = cond[:n_consistency]
         teacher = self.ema_velocity if self.ema_velocity is not None else self.velocity
         cond_teacher = cond_mc.detach()
-        targets = multi_step_targets(lambda x, t, d: teacher(x, t, d, cond_teacher), xt_mc, t_mc, d_mc, step_count)
+        if self.config.ground_finest_teacher_step:
+            def teacher_fn(x, t, d):
+                return teacher(x, t, teacher_step_size(d, self.config.num_step_levels), cond_teacher)
+        else:
+            def teacher_fn(x, t, d):
+                return teacher(x, t, d, cond_teacher)
+        targets = multi_step_targets(teacher_fn, xt_mc, t_mc, d_mc, step_count)
 
         # One student pass over the flow samples and every (sample, j) pair.
         n_levels = step_count - 1
@@ -402,7 +409,7 @@ def msci_model_card(policy: MsciPolicy, dataset_repo_id: str | None, license: st
     all_tags = sorted(set(tags or []) | {"robotics", "lerobot", "msci", "lerobot_policy_msci"})
     n_params = sum(p.numel() for p in policy.parameters())
     keys = ["training_objective", "n_obs_steps", "horizon", "n_action_steps", "num_inference_steps", "consistency_schedule",
-            "consistency_fraction", "use_aga", "aga_c_init", "aga_n_start", "codebook_size", "hidden_dim",
+            "consistency_fraction", "ground_finest_teacher_step", "use_aga", "aga_c_init", "aga_n_start", "codebook_size", "hidden_dim",
             "num_encoder_layers"]
     summary = json.dumps({k: getattr(config, k) for k in keys}, indent=2)
     training = "Training details were not recorded."

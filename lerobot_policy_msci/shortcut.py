@@ -93,6 +93,18 @@ def sample_consistency_times(batch_size: int, step_count: int, num_step_levels: 
     return t.float().to(device), d.float().to(device)
 
 
+def teacher_step_size(d: Tensor, num_step_levels: int) -> Tensor:
+    """The step size the consistency teacher is conditioned on.
+
+    No student is ever trained at the finest level d = 2^-num_step_levels (students get j·d, j >= 2),
+    so a teacher asked for it would answer with an untrained velocity, and every coarser level
+    bootstraps from it. There the teacher is asked for the flow-matching velocity (d = 0) instead,
+    which grounds the chain of targets in the data, as the Shortcut model's reference code does (its
+    finest level is the flow-matching level). The Euler steps themselves still have size d.
+    """
+    return torch.where(d <= 2.0 ** -num_step_levels, torch.zeros_like(d), d)
+
+
 @torch.no_grad()
 def multi_step_targets(velocity_fn: VelocityFn, x_t: Tensor, t: Tensor, d: Tensor, step_count: int) -> Tensor:
     """Consistency targets for step sizes j·d, j = 2..k, along one Euler trajectory.

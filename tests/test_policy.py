@@ -207,6 +207,19 @@ def test_msci_objective_conditions_each_euler_step_on_its_size():
     assert [float(d[0]) for d in step_sizes] == [0.25] * 4
 
 
+@pytest.mark.parametrize("ground", [True, False])
+def test_consistency_teacher_is_grounded_at_the_finest_step_size(ground):
+    # num_step_levels 3 with k = 8: every consistency sample has d = 1/8, the finest level.
+    policy = _policy(with_image=False, num_step_levels=3, consistency_schedule="8", ground_finest_teacher_step=ground)
+    teacher_step_sizes = []
+    policy.model.velocity.register_forward_pre_hook(
+        lambda module, args: None if torch.is_grad_enabled() else teacher_step_sizes.append(args[2].clone()))
+    policy.forward(_train_batch(policy))
+    assert len(teacher_step_sizes) == 8
+    expected = 0.0 if ground else 1 / 8
+    assert all(torch.all(d == expected) for d in teacher_step_sizes)
+
+
 def test_meanflow_objective_trains_the_average_velocity_and_samples_in_one_step():
     policy = _policy(training_objective="meanflow", use_aga=False)
     loss, info = policy.forward(_train_batch(policy))

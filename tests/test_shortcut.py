@@ -15,6 +15,7 @@ from lerobot_policy_msci.shortcut import (
     interpolate,
     multi_step_targets,
     sample_consistency_times,
+    teacher_step_size,
 )
 
 
@@ -150,3 +151,9 @@ def test_flow_matching_sample_lies_on_the_path_and_targets_its_velocity():
     assert torch.allclose(x_t, (1 - t[:, None, None]) * x0 + t[:, None, None] * x1, atol=1e-6)
     again = flow_matching_sample(x1, torch.Generator().manual_seed(0))
     assert all(torch.equal(a, b) for a, b in zip((x_t, t, target), again))
+
+
+def test_teacher_step_size_is_flow_matching_only_at_the_finest_level():
+    d = torch.tensor([1 / 128, 1 / 64, 1 / 8, 1.0])
+    assert teacher_step_size(d, num_step_levels=7).tolist() == [0.0, 1 / 64, 1 / 8, 1.0]
+    assert teacher_step_size(d, num_step_levels=6).tolist() == [0.0, 0.0, 1 / 8, 1.0]
