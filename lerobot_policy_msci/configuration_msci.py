@@ -13,6 +13,7 @@ from .shortcut import CONSISTENCY_SCHEDULES
 
 # "msci" is the method; the other two are the baselines it is compared with, on the same network.
 TRAINING_OBJECTIVES = ("msci", "flow_matching", "meanflow")
+CONSISTENCY_REDUCTIONS = ("sum", "mean")
 
 @PreTrainedConfig.register_subclass("msci")
 @dataclass
@@ -84,6 +85,9 @@ class MsciConfig(PreTrainedConfig):
             best average in the paper.
         consistency_schedule_steps: Number of training steps over which a multi-phase schedule is split
             into equal phases; after it the last phase continues. Set it to your `--steps`.
+        consistency_loss_reduction: How L_MC combines its k − 1 terms (step sizes j·d, j = 2..k): "sum", as
+            in the paper's equation, or "mean", which keeps the loss's weight independent of k (with "sum",
+            the k = 8 phase weighs it 7x against L_FM).
         ground_finest_teacher_step: Ask the consistency teacher for the flow-matching velocity (d = 0)
             where it would be asked for the finest step size 2^-num_step_levels, which no loss trains
             (the Shortcut model's reference code does the same: its finest level is its flow-matching
@@ -158,6 +162,7 @@ class MsciConfig(PreTrainedConfig):
     consistency_fraction: float = 0.25
     consistency_schedule: str = "4-8-2"
     consistency_schedule_steps: int = 100_000
+    consistency_loss_reduction: str = "sum"
     ground_finest_teacher_step: bool = True
     use_ema_targets: bool = False
     ema_decay: float = 0.999
@@ -237,6 +242,8 @@ class MsciConfig(PreTrainedConfig):
         min_levels = (max_k - 1).bit_length()
         _require(self.num_step_levels >= min_levels, "num_step_levels",
                  f">= {min_levels} so that {max_k} steps of the smallest size fit in [0, 1]", self.num_step_levels)
+        _require(self.consistency_loss_reduction in CONSISTENCY_REDUCTIONS, "consistency_loss_reduction",
+                 f"one of {list(CONSISTENCY_REDUCTIONS)}", self.consistency_loss_reduction)
         _require(0.0 < self.consistency_fraction < 1.0, "consistency_fraction",
                  "in (0, 1) (the paper uses 1/8 to 1/4)", self.consistency_fraction)
         _require(self.consistency_schedule_steps >= 1, "consistency_schedule_steps", ">= 1",

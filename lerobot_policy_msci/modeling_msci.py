@@ -384,10 +384,12 @@ class MsciModel(nn.Module):
         pred_flow, pred_mc = pred[:n_flow], pred[n_flow:].reshape(n_levels, n_consistency, *actions.shape[1:])
 
         loss_fm = _masked_mse(pred_flow, target_flow, None if valid is None else valid[n_consistency:])
-        # Sum over j = 2..k, as in the paper's L_MC.
+        # Sum over j = 2..k, as in the paper's L_MC, or their mean.
         loss_mc = sum(
             _masked_mse(pred_mc[j], targets[j], None if valid is None else valid[:n_consistency]) for j in range(n_levels)
         )
+        if self.config.consistency_loss_reduction == "mean":
+            loss_mc = loss_mc / n_levels
         return {"loss_fm": loss_fm, "loss_mc": loss_mc}
 
 
@@ -409,7 +411,7 @@ def msci_model_card(policy: MsciPolicy, dataset_repo_id: str | None, license: st
     all_tags = sorted(set(tags or []) | {"robotics", "lerobot", "msci", "lerobot_policy_msci"})
     n_params = sum(p.numel() for p in policy.parameters())
     keys = ["training_objective", "n_obs_steps", "horizon", "n_action_steps", "num_inference_steps", "consistency_schedule",
-            "consistency_fraction", "ground_finest_teacher_step", "use_aga", "aga_c_init", "aga_n_start", "codebook_size", "hidden_dim",
+            "consistency_fraction", "consistency_loss_reduction", "ground_finest_teacher_step", "use_aga", "aga_c_init", "aga_n_start", "codebook_size", "hidden_dim",
             "num_encoder_layers"]
     summary = json.dumps({k: getattr(config, k) for k in keys}, indent=2)
     training = "Training details were not recorded."

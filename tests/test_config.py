@@ -19,6 +19,7 @@ from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
         ("aga_beta", 1.0, "aga_beta must be in \\[0, 1\\)"),
         ("aga_gradient_mode", "magic", "aga_gradient_mode must be one of"),
         ("consistency_schedule", "16-2", "consistency_schedule must be one of"),
+        ("consistency_loss_reduction", "max", "consistency_loss_reduction must be one of \\['sum', 'mean'\\]; got 'max'"),
         ("num_step_levels", 2, "num_step_levels must be >= 3"),
         ("codebook_size", -1, "codebook_size must be >= 0"),
         ("num_inference_steps", 0, "num_inference_steps must be >= 1"),

@@ -207,6 +207,20 @@ def test_msci_objective_conditions_each_euler_step_on_its_size():
     assert [float(d[0]) for d in step_sizes] == [0.25] * 4
 
 
+def test_consistency_loss_mean_is_the_sum_over_step_multiples_divided_by_their_count():
+    losses = {}
+    for reduction in ("sum", "mean"):
+        torch.manual_seed(0)
+        policy = _policy(with_image=False, consistency_schedule="4", use_aga=False, consistency_loss_reduction=reduction)
+        # The zero-initialised output makes every velocity 0, and L_MC with it.
+        for parameter in policy.model.velocity.parameters():
+            torch.nn.init.normal_(parameter, std=0.2)
+        _, info = policy.forward(_train_batch(policy))
+        losses[reduction] = info["loss_mc"]
+    assert losses["sum"] > 0
+    assert losses["mean"] == pytest.approx(losses["sum"] / 3, rel=1e-5)
+
+
 @pytest.mark.parametrize("ground", [True, False])
 def test_consistency_teacher_is_grounded_at_the_finest_step_size(ground):
     # num_step_levels 3 with k = 8: every consistency sample has d = 1/8, the finest level.
