@@ -73,14 +73,15 @@ MSCI_SIZE = ("--policy.type=msci", "--policy.hidden_dim=128", "--policy.num_head
 # LeRobot's diffusion U-Net scaled down from its 250M-parameter default to about 2.5M on Kitchen.
 DIFFUSION_SIZE = ("--policy.type=diffusion", "--policy.down_dims=[48,96,192]", "--policy.diffusion_step_embed_dim=64")
 
+NO_AGA = ("--policy.use_aga=false",)
 MAIN_METHODS = {
     "msci": Method((), nfe_variants(1, 2, 4, 10), "msci defaults: 4-8-2 consistency schedule, AGA"),
-    "msci_no_aga": Method(("--policy.use_aga=false",), nfe_variants(1, 10), "msci with the two losses summed (AGA off)"),
-    "shortcut": Method(("--policy.consistency_schedule=2", "--policy.use_aga=false"), nfe_variants(1, 2, 4, 10),
+    "msci_no_aga": Method(NO_AGA, nfe_variants(1, 10), "msci with the two losses summed (AGA off)"),
+    "shortcut": Method(("--policy.consistency_schedule=2", *NO_AGA), nfe_variants(1, 2, 4, 10),
                        "the paper's Shortcut baseline: 2-step consistency targets, losses summed"),
-    "flow_matching": Method(("--policy.training_objective=flow_matching", "--policy.use_aga=false"),
+    "flow_matching": Method(("--policy.training_objective=flow_matching", *NO_AGA),
                             nfe_variants(1, 10), "plain flow matching, no consistency loss, Euler at d = 0"),
-    "meanflow": Method(("--policy.training_objective=meanflow", "--policy.use_aga=false"), nfe_variants(1, 2),
+    "meanflow": Method(("--policy.training_objective=meanflow", *NO_AGA), nfe_variants(1, 2),
                        "MeanFlow's JVP average-velocity objective on the same UDiT1d"),
     "diffusion": Method((), (
         EvalVariant("DDPM 100", 100, ("--policy.noise_scheduler_type=DDPM", "--policy.num_inference_steps=100")),
@@ -89,11 +90,23 @@ MAIN_METHODS = {
 }
 ABLATION_METHODS = {
     "msci": Method((), nfe_variants(1, 3, 5, 10), "msci defaults (AGA on, schedule 4-8-2, c0 = 1.0)"),
-    "msci_no_aga": Method(("--policy.use_aga=false",), nfe_variants(1), "AGA off (losses summed)"),
+    "msci_no_aga": Method(NO_AGA, nfe_variants(1), "AGA off (losses summed)"),
     **{f"msci_schedule_{s}": Method((f"--policy.consistency_schedule={s}",), nfe_variants(1), f"schedule {s}")
        for s in ("8", "4", "8-2", "4-2", "random")},
     **{f"msci_c0_{c}": Method((f"--policy.aga_c_init={c}",), nfe_variants(1), f"initial c = {c}")
        for c in ("0.5", "0.01")},
+}
+# What stabilises the consistency loss: in the 4-8-2 schedule L_FM rises in the k = 8 phase.
+CONSISTENCY_METHODS = {
+    "msci_no_aga": Method(NO_AGA, nfe_variants(1), "AGA off, 4-8-2, L_MC summed over j (the paper's equation)"),
+    "msci_no_aga_mean": Method((*NO_AGA, "--policy.consistency_loss_reduction=mean"), nfe_variants(1),
+                               "AGA off, 4-8-2, L_MC averaged over j"),
+    "msci_no_aga_4-2": Method((*NO_AGA, "--policy.consistency_schedule=4-2"), nfe_variants(1),
+                              "AGA off, schedule 4-2 (no k = 8 phase)"),
+    "msci_no_aga_levels3": Method((*NO_AGA, "--policy.num_step_levels=3"), nfe_variants(1),
+                                  "AGA off, 4-8-2, d >= 1/8: the k = 8 targets are 8 flow-matching Euler steps"),
+    "msci_no_aga_ema": Method((*NO_AGA, "--policy.use_ema_targets=true", "--policy.ema_decay=0.99"), nfe_variants(1),
+                              "AGA off, 4-8-2, targets from an EMA of the network (decay 0.99)"),
 }
 TACTILE_KEYS = ("observation.images.tactile_left", "observation.images.tactile_right")
 # Issue 5's evidence: the same demos with and without the finger pads' force maps.
@@ -102,7 +115,8 @@ TOUCH_METHODS = {
     "vision_only": Method((f"--policy.excluded_observation_features=[{','.join(TACTILE_KEYS)}]",), nfe_variants(1),
                           "front camera + state: the tactile images are excluded"),
 }
-SUITES = {"main": MAIN_METHODS, "ablations": ABLATION_METHODS, "touch": TOUCH_METHODS}
+SUITES = {"main": MAIN_METHODS, "ablations": ABLATION_METHODS, "consistency": CONSISTENCY_METHODS,
+          "touch": TOUCH_METHODS}
 
 
 @dataclass(frozen=True)

@@ -79,6 +79,22 @@ def aga_alpha(c: float, norm_fm: float, norm_mc: float, cos_delta: float) -> flo
     return numerator / (a * (c - d) + numerator)
 
 
+def rescale_to_mean_gradient(w1: float, w2: float, g1_sq: float, g2_sq: float, g1_dot_g2: float) -> tuple[float, float]:
+    """Scale (w1, w2) so that |w1·g1 + w2·g2| = |½(g1 + g2)|, keeping the direction.
+
+    The closed form makes α1 ≈ B/(A + B) when |g_FM| = A ≫ |g_MC| = B, so the update shrinks to about
+    2B. Adam's second-moment estimate, built on the PCGrad phase's larger gradients, then takes about
+    1/(1 − β2) steps to catch up, and training all but stops meanwhile. Matching the scale of the plain
+    average (the PCGrad phase's scale) leaves the paper's direction and removes that stall.
+    """
+    composite_sq = w1 * w1 * g1_sq + w2 * w2 * g2_sq + 2.0 * w1 * w2 * g1_dot_g2
+    mean_sq = 0.25 * (g1_sq + g2_sq + 2.0 * g1_dot_g2)
+    if composite_sq <= 0.0 or mean_sq <= 0.0:
+        return w1, w2
+    scale = math.sqrt(mean_sq / composite_sq)
+    return w1 * scale, w2 * scale
+
+
 def update_c(c: float, loss_fm: float, loss_mc: float, last_loss_fm: float, last_loss_mc: float,
              gamma: float, beta: float) -> float:
     """Equations new_c and update_c: c grows when L_MC descends more slowly than L_FM.
@@ -97,10 +113,10 @@ def update_c(c: float, loss_fm: float, loss_mc: float, last_loss_fm: float, last
 class AgaDecision:
     """The outcome of one AGA step.
 
-    ``weight_fm`` and ``weight_mc`` multiply the raw gradients g1 and g2. They equal α1 and α2 except
-    during PCGrad, where Algorithm 2 applies α1 = α2 = 0.5 to the projected gradients; the raw-gradient
-    coefficients are then large when one gradient is nearly zero, so ``alpha`` keeps the paper's 0.5 / 0.5
-    for logging.
+    ``weight_fm`` and ``weight_mc`` multiply the raw gradients g1 and g2. They equal α1 and α2, or a
+    multiple of them with ``keep_gradient_scale``, except during PCGrad, where Algorithm 2 applies
+    α1 = α2 = 0.5 to the projected gradients; the raw-gradient coefficients are then large when one
+    gradient is nearly zero, so ``alpha`` keeps the paper's 0.5 / 0.5 for logging.
     """
 
     weight_fm: float
@@ -112,7 +128,11 @@ class AgaDecision:
 
     @property
     def alpha(self) -> tuple[float, float]:
-        return (0.5, 0.5) if self.branch == "pcgrad" else (self.weight_fm, self.weight_mc)
+        if self.branch == "pcgrad":
+            return 0.5, 0.5
+        # The weights may have been rescaled (keep_gradient_scale); α1 + α2 = 1 in the paper.
+        total = self.weight_fm + self.weight_mc
+        return self.weight_fm / total, self.weight_mc / total
 
 
 class AdaptiveGradientAllocation(nn.Module):
@@ -127,7 +147,7 @@ class AdaptiveGradientAllocation(nn.Module):
     """
 
     def __init__(self, c_init: float = 1.0, gamma: float = 0.5, beta: float = 0.9, n_start: int = 500,
-                 gradient_mode: str = "surrogate"):
+                 gradient_mode: str = "surrogate", keep_gradient_scale: bool = False):
         super().__init__()
         if gradient_mode not in GRADIENT_MODES:
             raise ValueError(f"gradient_mode must be one of {GRADIENT_MODES}, got {gradient_mode!r}")
@@ -135,6 +155,7 @@ class AdaptiveGradientAllocation(nn.Module):
         self.beta = beta
         self.n_start = n_start
         self.gradient_mode = gradient_mode
+        self.keep_gradient_scale = keep_gradient_scale
         self.register_buffer("c", torch.tensor(float(c_init), dtype=torch.float64))
         # 0 marks "no previous loss yet": losses are non-negative and a zero loss is never stored.
         self.register_buffer("last_loss_fm", torch.tensor(0.0, dtype=torch.float64))
@@ -165,6 +186,8 @@ class AdaptiveGradientAllocation(nn.Module):
             if norm_fm > 0 and norm_mc > 0 and c_satisfies_constraint(c, norm_fm, norm_mc, cos):
                 w1 = aga_alpha(c, norm_fm, norm_mc, cos)
                 w2 = 1.0 - w1
+                if self.keep_gradient_scale:
+                    w1, w2 = rescale_to_mean_gradient(w1, w2, g1_sq, g2_sq, g1_dot_g2)
                 branch = "closed_form"
             else:
                 w1, w2 = 0.5, 0.5

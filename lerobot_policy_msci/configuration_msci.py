@@ -103,6 +103,11 @@ class MsciConfig(PreTrainedConfig):
         aga_gamma: γ of c_new = c·exp(γ(v2/v1 − 1)). Not given in the paper.
         aga_beta: β of the moving average c = βc + (1 − β)c_new, in [0, 1). Not given in the paper.
         aga_n_start: Steps of PCGrad before the closed-form allocation starts.
+        aga_keep_gradient_scale: Rescale the closed-form update α1·g1 + α2·g2 to the norm of ½(g1 + g2),
+            keeping its direction. As written, the closed form gives α1 ≈ B/(A + B) when |g_FM| = A ≫
+            |g_MC| = B, so the update shrinks to about 2B after the PCGrad phase and AdamW, whose
+            second-moment estimate remembers the larger gradients, all but stops for ~1/(1 − β2) steps.
+            False follows the paper.
         aga_gradient_mode: How the AGA direction reaches lerobot-train's `backward`: "surrogate" (a loss
             Σ p·g whose gradient is the AGA direction; two backward passes per step in total) or
             "reweighted_loss" (α1·L_FM + α2·L_MC, which needs a third backward pass).
@@ -173,6 +178,7 @@ class MsciConfig(PreTrainedConfig):
     aga_gamma: float = 0.5
     aga_beta: float = 0.9
     aga_n_start: int = 500
+    aga_keep_gradient_scale: bool = False
     aga_gradient_mode: str = "surrogate"
 
     # Codebook prior and inference.

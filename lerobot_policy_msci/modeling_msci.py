@@ -63,7 +63,7 @@ class MsciPolicy(PreTrainedPolicy):
         self.model = MsciModel(config)
         self.aga = (
             AdaptiveGradientAllocation(config.aga_c_init, config.aga_gamma, config.aga_beta, config.aga_n_start,
-                                       config.aga_gradient_mode)
+                                       config.aga_gradient_mode, config.aga_keep_gradient_scale)
             if config.use_aga else None
         )
         # Counts training forward passes; drives the consistency step-count schedule and is saved
@@ -411,7 +411,8 @@ def msci_model_card(policy: MsciPolicy, dataset_repo_id: str | None, license: st
     all_tags = sorted(set(tags or []) | {"robotics", "lerobot", "msci", "lerobot_policy_msci"})
     n_params = sum(p.numel() for p in policy.parameters())
     keys = ["training_objective", "n_obs_steps", "horizon", "n_action_steps", "num_inference_steps", "consistency_schedule",
-            "consistency_fraction", "consistency_loss_reduction", "ground_finest_teacher_step", "use_aga", "aga_c_init", "aga_n_start", "codebook_size", "hidden_dim",
+            "num_step_levels", "consistency_fraction", "consistency_loss_reduction", "ground_finest_teacher_step",
+            "use_aga", "aga_c_init", "aga_n_start", "aga_keep_gradient_scale", "codebook_size", "hidden_dim",
             "num_encoder_layers"]
     summary = json.dumps({k: getattr(config, k) for k in keys}, indent=2)
     training = "Training details were not recorded."

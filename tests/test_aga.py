@@ -14,6 +14,7 @@ from lerobot_policy_msci.aga import (
     c_satisfies_constraint,
     gradient_products,
     pcgrad_weights,
+    rescale_to_mean_gradient,
     update_c,
 )
 
@@ -202,3 +203,21 @@ def test_state_is_in_the_state_dict():
 def test_rejects_unknown_gradient_mode():
     with pytest.raises(ValueError, match="gradient_mode"):
         AdaptiveGradientAllocation(gradient_mode="bogus")
+
+
+def test_keep_gradient_scale_matches_the_mean_gradient_norm_and_keeps_the_direction():
+    g1_sq, g2_sq, dot = 100.0, 0.01, 0.2  # |g_FM| = 10 >> |g_MC| = 0.1, cos = 0.2
+    plain = AdaptiveGradientAllocation(c_init=1.0, n_start=0).decide(1.0, 1.0, g1_sq, g2_sq, dot)
+    kept = AdaptiveGradientAllocation(c_init=1.0, n_start=0, keep_gradient_scale=True).decide(1.0, 1.0, g1_sq, g2_sq,
+                                                                                                dot)
+    assert plain.branch == kept.branch == "closed_form"
+
+    def norm_sq(w1, w2):
+        return w1 * w1 * g1_sq + w2 * w2 * g2_sq + 2 * w1 * w2 * dot
+
+    # As written, the update shrinks to the scale of the small gradient; rescaled, it has the mean's norm.
+    assert math.sqrt(norm_sq(plain.weight_fm, plain.weight_mc)) < 0.3
+    assert norm_sq(kept.weight_fm, kept.weight_mc) == pytest.approx(norm_sq(0.5, 0.5))
+    assert kept.weight_fm / kept.weight_mc == pytest.approx(plain.weight_fm / plain.weight_mc)
+    assert kept.alpha == pytest.approx(plain.alpha)
+    assert rescale_to_mean_gradient(0.3, 0.7, 0.0, 0.0, 0.0) == (0.3, 0.7)
