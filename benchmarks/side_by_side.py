@@ -96,8 +96,12 @@ ABLATION_METHODS = {
     **{f"msci_c0_{c}": Method((f"--policy.aga_c_init={c}",), nfe_variants(1), f"initial c = {c}")
        for c in ("0.5", "0.01")},
 }
-# What stabilises the consistency loss: in the 4-8-2 schedule L_FM rises in the k = 8 phase.
+# What stabilises the consistency loss (in the 4-8-2 schedule L_FM rises in the k = 8 phase), and
+# whether AGA's update, rescaled to the mean gradient's norm, stops starving flow matching.
 CONSISTENCY_METHODS = {
+    "msci": Method((), nfe_variants(1), "msci defaults (AGA as in the paper, 4-8-2, L_MC summed)"),
+    "msci_keep_scale": Method(("--policy.aga_keep_gradient_scale=true",), nfe_variants(1),
+                              "AGA with its update rescaled to the norm of the mean gradient"),
     "msci_no_aga": Method(NO_AGA, nfe_variants(1), "AGA off, 4-8-2, L_MC summed over j (the paper's equation)"),
     "msci_no_aga_mean": Method((*NO_AGA, "--policy.consistency_loss_reduction=mean"), nfe_variants(1),
                                "AGA off, 4-8-2, L_MC averaged over j"),

@@ -5,15 +5,17 @@
 #
 #   bash examples/demo.sh                      # defaults measured in the README (2-core CPU)
 #   STEPS=500 EVAL_EPISODES=10 bash examples/demo.sh   # a quicker, weaker run
+#   TRAIN_ARGS="--policy.use_aga=true" bash examples/demo.sh   # extra lerobot-train arguments
 #   (also DEMO_EPISODES, EPISODE_LENGTH, LATENCY_CHUNKS, OUT)
 set -euo pipefail
 
 OUT=${OUT:-outputs/demo}
-DEMO_EPISODES=${DEMO_EPISODES:-40}
-STEPS=${STEPS:-3000}
+DEMO_EPISODES=${DEMO_EPISODES:-80}
+STEPS=${STEPS:-2800}
 EVAL_EPISODES=${EVAL_EPISODES:-50}
 EPISODE_LENGTH=${EPISODE_LENGTH:-450}
 LATENCY_CHUNKS=${LATENCY_CHUNKS:-100}
+TRAIN_ARGS=${TRAIN_ARGS:-}
 export MUJOCO_GL=${MUJOCO_GL:-egl} HF_HUB_OFFLINE=1
 # Two cores: one for the training loop, one for the data-loading worker.
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
@@ -33,11 +35,11 @@ lerobot-train \
   --dataset.repo_id=local/msci_kitchen_demo --dataset.root="$OUT/demos" \
   --policy.type=msci --policy.push_to_hub=false --policy.device=cpu \
   --policy.hidden_dim=128 --policy.num_heads=4 --policy.obs_token_dim=128 --policy.fusion_num_layers=1 \
-  --policy.use_aga=false \
+  --policy.use_aga=false --policy.consistency_loss_reduction=mean \
   --policy.optimizer_lr=5e-4 --policy.scheduler_warmup_steps=200 \
   --policy.consistency_schedule_steps="$STEPS" --steps="$STEPS" --batch_size=64 \
   --num_workers=1 --save_freq="$STEPS" --log_freq=200 --wandb.enable=false \
-  --output_dir="$OUT/train"
+  --output_dir="$OUT/train" $TRAIN_ARGS
 
 CKPT="$OUT/train/checkpoints/last/pretrained_model"
 say "3/4 evaluating $EVAL_EPISODES episodes at 1 NFE with lerobot-eval"
