@@ -99,6 +99,8 @@ ABLATION_METHODS = {
 # What stabilises the consistency loss (in the 4-8-2 schedule L_FM rises in the k = 8 phase), and
 # whether AGA's update, rescaled to the mean gradient's norm, stops starving flow matching.
 CONSISTENCY_METHODS = {
+    "flow_matching": MAIN_METHODS["flow_matching"],
+    "shortcut": Method(MAIN_METHODS["shortcut"].train_args, nfe_variants(1), MAIN_METHODS["shortcut"].description),
     "msci": Method((), nfe_variants(1), "msci defaults (AGA as in the paper, 4-8-2, L_MC summed)"),
     "msci_keep_scale": Method(("--policy.aga_keep_gradient_scale=true",), nfe_variants(1),
                               "AGA with its update rescaled to the norm of the mean gradient"),
