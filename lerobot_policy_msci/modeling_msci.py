@@ -364,13 +364,11 @@ class MsciModel(nn.Module):
         cond_mc = cond[:n_consistency]
         teacher = self.ema_velocity if self.ema_velocity is not None else self.velocity
         cond_teacher = cond_mc.detach()
-        if self.config.ground_finest_teacher_step:
-            def teacher_fn(x, t, d):
-                return teacher(x, t, teacher_step_size(d, self.config.num_step_levels), cond_teacher)
-        else:
-            def teacher_fn(x, t, d):
-                return teacher(x, t, d, cond_teacher)
-        targets = multi_step_targets(teacher_fn, xt_mc, t_mc, d_mc, step_count)
+        # The Euler steps have size d_mc; the step size the teacher is conditioned on is fixed per sample.
+        d_teacher = (teacher_step_size(d_mc, self.config.num_step_levels) if self.config.ground_finest_teacher_step
+                     else d_mc)
+        targets = multi_step_targets(lambda x, t, d: teacher(x, t, d_teacher, cond_teacher), xt_mc, t_mc, d_mc,
+                                     step_count)
 
         # One student pass over the flow samples and every (sample, j) pair.
         n_levels = step_count - 1
