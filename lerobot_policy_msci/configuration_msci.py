@@ -79,10 +79,12 @@ class MsciConfig(PreTrainedConfig):
         num_step_levels: Step sizes for the consistency targets are d = 2^-i for i up to this number
             (7 means d down to 1/128, as in the Shortcut model).
         consistency_fraction: Fraction of each batch that is used for the multi-step consistency loss;
-            the rest gets the flow-matching loss. The paper uses 1/4 to 1/8.
+            the rest gets the flow-matching loss. The paper uses 1/4 to 1/8; 1/8 is the Shortcut reference
+            code's default (bootstrap_every = 8) and, on Kitchen here, 1/4 left the flow field and the
+            one-step map much weaker (p1 0.10 vs 0.25-0.30 at 1 NFE, 1500 steps).
         consistency_schedule: Step count k of the consistency targets over training; one of
-            "8", "4", "8-2", "4-2", "random", "4-8-2" (the paper's ablation), or "2" (Shortcut's target). The default "4-8-2" has the
-            best average in the paper.
+            "8", "4", "8-2", "4-2", "random", "4-8-2" (the paper's ablation), or "2" (Shortcut's target).
+            The default "4-8-2" has the best average in the paper.
         consistency_schedule_steps: Number of training steps over which a multi-phase schedule is split
             into equal phases; after it the last phase continues. Set it to your `--steps`.
         consistency_loss_reduction: How L_MC combines its k − 1 terms (step sizes j·d, j = 2..k): "sum", as
@@ -164,7 +166,7 @@ class MsciConfig(PreTrainedConfig):
     training_objective: str = "msci"
     meanflow_adaptive_weight_power: float = 1.0
     num_step_levels: int = 7
-    consistency_fraction: float = 0.25
+    consistency_fraction: float = 0.125
     consistency_schedule: str = "4-8-2"
     consistency_schedule_steps: int = 100_000
     consistency_loss_reduction: str = "sum"
@@ -301,7 +303,9 @@ class MsciConfig(PreTrainedConfig):
         for key, ft in self.image_features.items():
             if len(ft.shape) != 3:
                 raise ValueError(f"{key}: expected an image feature of shape (C, H, W), got {ft.shape}")
-            if key not in self.tactile_features and self.crop_shape is not None and (self.crop_shape[0] > ft.shape[1] or self.crop_shape[1] > ft.shape[2]):
+            crop_too_big = self.crop_shape is not None and (self.crop_shape[0] > ft.shape[1]
+                                                            or self.crop_shape[1] > ft.shape[2])
+            if key not in self.tactile_features and crop_too_big:
                 raise ValueError(f"crop_shape {tuple(self.crop_shape)} must fit in {key} of shape {ft.shape}")
 
     @property
@@ -315,7 +319,8 @@ class MsciConfig(PreTrainedConfig):
     def state_features(self) -> dict[str, PolicyFeature]:
         """The state-like inputs (robot state and environment state), each encoded by its own MLP."""
         return {
-            key: ft for key, ft in (self.input_features or {}).items() if ft.type in (FeatureType.STATE, FeatureType.ENV)
+            key: ft for key, ft in (self.input_features or {}).items()
+            if ft.type in (FeatureType.STATE, FeatureType.ENV)
         }
 
     @property
