@@ -109,7 +109,10 @@ def workflow(tmp_path_factory):
 def test_record_writes_a_dataset_of_the_robot_features(workflow):
     work, _ = workflow
     info = json.loads((work / "data" / "meta" / "info.json").read_text())
-    assert info["total_episodes"] == 2 and info["total_frames"] == 2 * 3 * FPS
+    # lerobot-record's loop is paced by the wall clock: on a loaded machine an overrun step costs a frame, so
+    # the count is bounded, not exact (59 of 60 was seen with four jobs on two cores).
+    assert info["total_episodes"] == 2
+    assert 0.8 * 2 * 3 * FPS <= info["total_frames"] <= 2 * 3 * FPS, info["total_frames"]
     assert info["features"]["observation.state"]["names"] == [f"{j}.pos" for j in JOINTS]
     assert info["features"]["action"]["names"] == [f"{j}.pos" for j in JOINTS]
     assert info["features"]["observation.images.front"]["shape"] == [48, 64, 3]
