@@ -80,8 +80,8 @@ class MsciConfig(PreTrainedConfig):
             (7 means d down to 1/128, as in the Shortcut model).
         consistency_fraction: Fraction of each batch that is used for the multi-step consistency loss;
             the rest gets the flow-matching loss. The paper uses 1/4 to 1/8; 1/8 is the Shortcut reference
-            code's default (bootstrap_every = 8) and, on Kitchen here, 1/4 left the flow field and the
-            one-step map much weaker (p1 0.10 vs 0.25-0.30 at 1 NFE, 1500 steps).
+            code's default (bootstrap_every = 8) and, on Kitchen here, 1/4 left the one-step map weaker
+            (p1 0.10 / 0.20 vs 0.25 / 0.30 at 1 NFE on two seeds, 1500 steps, AGA off).
         consistency_schedule: Step count k of the consistency targets over training; one of
             "8", "4", "8-2", "4-2", "random", "4-8-2" (the paper's ablation), or "2" (Shortcut's target).
             The default "4-8-2" has the best average in the paper.
