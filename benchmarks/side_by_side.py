@@ -100,24 +100,31 @@ ABLATION_METHODS = {
 # whether AGA's update, rescaled to the mean gradient's norm, stops starving flow matching, and how much of
 # the batch the consistency loss should get. These runs were made when consistency_fraction defaulted to
 # 1/4, so that fraction is pinned here (QUARTER) wherever it was used.
-QUARTER = ("--policy.consistency_fraction=0.25",)
+def consistency_share(fraction: float) -> tuple[str, ...]:
+    return (f"--policy.consistency_fraction={fraction}",)
+
+
+QUARTER = consistency_share(0.25)
+MEAN_OVER_J = (*NO_AGA, "--policy.consistency_loss_reduction=mean")
 CONSISTENCY_METHODS = {
     "flow_matching": MAIN_METHODS["flow_matching"],
     "shortcut": Method((*MAIN_METHODS["shortcut"].train_args, *QUARTER), nfe_variants(1),
                        MAIN_METHODS["shortcut"].description + ", L_MC on 1/4 of the batch"),
     "msci": Method(QUARTER, nfe_variants(1),
                    "msci as in the paper (AGA, 4-8-2, L_MC summed), L_MC on 1/4 of the batch"),
-    "msci_frac8": Method(("--policy.consistency_fraction=0.125",), nfe_variants(1),
+    "msci_frac8": Method(consistency_share(0.125), nfe_variants(1),
                          "msci as in the paper (AGA, 4-8-2, L_MC summed), L_MC on 1/8 of the batch"),
-    "msci_no_aga_frac8": Method((*NO_AGA, "--policy.consistency_fraction=0.125"), nfe_variants(1),
+    "msci_no_aga_frac8": Method((*NO_AGA, *consistency_share(0.125)), nfe_variants(1),
                                 "AGA off, 4-8-2, L_MC summed over j, on 1/8 of the batch"),
     "msci_keep_scale": Method(("--policy.aga_keep_gradient_scale=true", *QUARTER), nfe_variants(1),
                               "AGA with its update rescaled to the norm of the mean gradient, 1/4"),
     "msci_no_aga": Method((*NO_AGA, *QUARTER), nfe_variants(1),
                           "AGA off, 4-8-2, L_MC summed over j (the paper's equation), 1/4"),
-    **{f"msci_no_aga_mean{'' if f == 0.25 else f'_frac{round(1 / f)}'}": Method(
-        (*NO_AGA, "--policy.consistency_loss_reduction=mean", f"--policy.consistency_fraction={f}"), nfe_variants(1),
-        f"AGA off, 4-8-2, L_MC averaged over j, on {f:g} of the batch") for f in (0.25, 0.125, 0.0625)},
+    "msci_no_aga_mean": Method((*MEAN_OVER_J, *QUARTER), nfe_variants(1), "AGA off, 4-8-2, L_MC averaged over j, 1/4"),
+    "msci_no_aga_mean_frac8": Method((*MEAN_OVER_J, *consistency_share(0.125)), nfe_variants(1),
+                                     "AGA off, 4-8-2, L_MC averaged over j, on 1/8 of the batch"),
+    "msci_no_aga_mean_frac16": Method((*MEAN_OVER_J, *consistency_share(0.0625)), nfe_variants(1),
+                                      "AGA off, 4-8-2, L_MC averaged over j, on 1/16 of the batch"),
     "msci_no_aga_4-2": Method((*NO_AGA, "--policy.consistency_schedule=4-2", *QUARTER), nfe_variants(1),
                               "AGA off, schedule 4-2 (no k = 8 phase), 1/4"),
     "msci_no_aga_levels3": Method((*NO_AGA, "--policy.num_step_levels=3", *QUARTER), nfe_variants(1),
