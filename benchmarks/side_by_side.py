@@ -12,7 +12,9 @@ One runner; every method is a configuration (the `lerobot-train` arguments it ad
 For each task it records the scripted expert's demos (`msci-record-demos`), then for each method and
 seed runs `lerobot-train`, then `lerobot-eval` once per variant (NFE, sampler) with the checkpoint, and
 times `select_action` on that checkpoint. Finished runs are reused, so an interrupted benchmark picks up
-where it stopped (`--fresh` starts over). Writes `benchmarks/results/side_by_side_<task>_<suite>.md`
+where it stopped (`--fresh` starts over). A finished run is checked against the invocation first: if its
+data, budget or any policy setting differs, a changed default included, the runner stops and names the
+setting (`--reuse-changed` reuses it and lists the difference in the results file). Writes `benchmarks/results/side_by_side_<task>_<suite>.md`
 with the table, the raw numbers as JSON beside it, and PNG plots: success vs NFE and latency bars.
 """
 
@@ -32,7 +34,9 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import draccus
 import torch
+from lerobot.configs.policies import PreTrainedConfig
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -125,6 +129,11 @@ CONSISTENCY_METHODS = {
                                      "AGA off, 4-8-2, L_MC averaged over j, on 1/8 of the batch"),
     "msci_no_aga_mean_frac16": Method((*MEAN_OVER_J, *consistency_share(0.0625)), nfe_variants(1),
                                       "AGA off, 4-8-2, L_MC averaged over j, on 1/16 of the batch"),
+    "msci_no_aga_mean_frac32": Method((*MEAN_OVER_J, *consistency_share(0.03125)), nfe_variants(1),
+                                      "AGA off, 4-8-2, L_MC averaged over j, on 1/32 of the batch"),
+    "msci_no_aga_mean_frac8_levels3": Method((*MEAN_OVER_J, "--policy.num_step_levels=3", *consistency_share(0.125)),
+                                             nfe_variants(1), "AGA off, 4-8-2, L_MC averaged over j, on 1/8 of the "
+                                             "batch, d >= 1/8: the k = 8 targets are 8 flow-matching Euler steps"),
     "msci_no_aga_4-2": Method((*NO_AGA, "--policy.consistency_schedule=4-2", *QUARTER), nfe_variants(1),
                               "AGA off, schedule 4-2 (no k = 8 phase), 1/4"),
     "msci_no_aga_levels3": Method((*NO_AGA, "--policy.num_step_levels=3", *QUARTER), nfe_variants(1),
@@ -196,6 +205,11 @@ class Budget:
     extra_train_args: tuple[str, ...] = field(default_factory=tuple)
 
 
+# Two steps on 4 samples, one 20-step episode, 8-step chunks: the runner end to end, in about a minute.
+SMOKE_BUDGET = Budget(2, 4, 1, 1, 2, 2, 1e-4, 1, 20, ("--policy.horizon=8", "--policy.n_action_steps=4",
+                                                      "--policy.drop_n_last_frames=3"))
+
+
 def run_logged(cmd: list[str], log: Path, threads: int) -> tuple[float, int]:
     """Run ``cmd`` with its output in ``log``; returns (seconds, peak resident memory in MiB of that process
     tree). Raises with the log's tail if it fails."""
@@ -238,13 +252,11 @@ def record_demos(task: str, work: Path, budget: Budget) -> Path:
 
 
 def train(name: str, method: Method, seed: int, task: str, demos: Path, work: Path, budget: Budget,
-          threads: int) -> dict:
+          threads: int, reuse_changed: bool = False) -> dict:
+    """Train one method and seed, or reuse the finished run of the same settings in the work dir. A finished
+    run whose settings differ (see `run_differences`) is an error, unless ``reuse_changed``: then it is
+    reused and its differences are returned under "differences" for the report to list."""
     run_dir = work / "train" / name / f"seed{seed}"
-    done = run_dir / "train_result.json"
-    if done.is_file():
-        return json.loads(done.read_text())
-    shutil.rmtree(run_dir, ignore_errors=True)
-    run_dir.parent.mkdir(parents=True, exist_ok=True)
     size = DIFFUSION_SIZE if method.family == "diffusion" else MSCI_SIZE
     schedule = [f"--policy.consistency_schedule_steps={budget.steps}"] if method.family == "msci" else []
     cmd = [str(BIN / "lerobot-train"), f"--dataset.repo_id=local/{task}_bench", f"--dataset.root={demos}",
@@ -253,12 +265,49 @@ def train(name: str, method: Method, seed: int, task: str, demos: Path, work: Pa
            f"--steps={budget.steps}", f"--batch_size={budget.batch_size}", f"--save_freq={budget.steps}",
            f"--log_freq={max(1, min(100, budget.steps // 2))}", "--num_workers=0", "--wandb.enable=false",
            f"--seed={seed}", f"--output_dir={run_dir}", *budget.extra_train_args]
+    done = run_dir / "train_result.json"
+    if done.is_file():
+        differences = run_differences(cmd, run_dir)
+        if differences and not reuse_changed:
+            raise RuntimeError(
+                f"{run_dir} is a finished run of other settings than this invocation asks for: "
+                + "; ".join(differences) + ". Delete it, pass --fresh to retrain every run, or pass --reuse-changed "
+                "to reuse it and have the differences listed in the results file."
+            )
+        return {**json.loads(done.read_text()), "differences": differences}
+    shutil.rmtree(run_dir, ignore_errors=True)
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
     log = run_dir.parent / f"seed{seed}.train.log"
     seconds, peak_mib = run_logged(cmd, log, threads)
     result = {"train_s": seconds, "peak_rss_mib": peak_mib, **train_log_rates(log), "command": " ".join(cmd)}
     result["samples_per_s"] = budget.batch_size / (result["update_s"] + result["data_s"])
     done.write_text(json.dumps(result, indent=1))
-    return result
+    return {**result, "differences": []}
+
+
+# Policy settings that lerobot-train fills from the dataset, not from the command.
+FILLED_FROM_DATASET = {"input_features", "output_features"}
+
+
+def run_differences(cmd: list[str], run_dir: Path) -> list[str]:
+    """How the finished run in ``run_dir`` differs from what the lerobot-train command ``cmd`` would train now:
+    its data, budget and seed, and every policy setting, defaults included, so that a default changed since
+    the run is caught. A setting the run's saved config lacks was added to the plugin after the run, and is
+    not compared: this project adds options with the earlier behaviour as their default."""
+    saved = json.loads((checkpoint_dir(run_dir) / "train_config.json").read_text())
+    args = dict(arg.removeprefix("--").split("=", 1) for arg in cmd[1:])
+    policy_args = [f"--{key.removeprefix('policy.')}={value}" for key, value in args.items()
+                   if key.startswith("policy.") and key != "policy.type"]
+    policy_class = PreTrainedConfig.get_choice_class(args["policy.type"])
+    expected = draccus.encode(draccus.parse(policy_class, args=policy_args))
+    differences = [f"policy.{key} is {saved['policy'][key]!r} in the run, {value!r} now"
+                   for key, value in expected.items()
+                   if key not in FILLED_FROM_DATASET and key in saved["policy"] and saved["policy"][key] != value]
+    for key, saved_value in (("steps", saved["steps"]), ("batch_size", saved["batch_size"]), ("seed", saved["seed"]),
+                             ("dataset.root", saved["dataset"]["root"])):
+        if str(saved_value) != args[key]:
+            differences.append(f"{key} is {saved_value!r} in the run, {args[key]!r} now")
+    return differences
 
 
 def evaluate(name: str, variant: EvalVariant, seed: int, task: str, work: Path, budget: Budget,
@@ -359,6 +408,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=2, help="trainings / evaluations run at once, 1 thread each")
     parser.add_argument("--work-dir", type=Path, default=None, help="default outputs/side_by_side/<task>")
     parser.add_argument("--fresh", action="store_true", help="delete the work dir's runs first")
+    parser.add_argument("--reuse-changed", action="store_true",
+                        help="reuse finished runs whose settings differ from this invocation's (a default changed "
+                             "since), and list the differences in the results file, instead of stopping")
     parser.add_argument("--smoke", action="store_true", help="2 methods, 2 training steps, 1 short episode")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
@@ -373,8 +425,7 @@ def main(argv: list[str] | None = None) -> int:
         methods = {k: Method(methods[k].train_args, methods[k].variants[:1], methods[k].description,
                              methods[k].family) for k in names}
         args.seeds = [0]
-        budget = Budget(2, 4, 1, 1, 2, 2, 1e-4, 1, 20, ("--policy.horizon=8", "--policy.n_action_steps=4",
-                                                        "--policy.drop_n_last_frames=3"))
+        budget = SMOKE_BUDGET
     if args.methods:
         unknown = sorted(set(args.methods) - set(methods))
         if unknown:
@@ -397,7 +448,8 @@ def main(argv: list[str] | None = None) -> int:
     with ThreadPoolExecutor(args.jobs) as pool, tqdm(total=len(jobs), desc="training") as bar:
         def train_one(job):
             name, seed = job
-            result = train(name, methods[name], seed, args.task, demos, work, budget, threads=1)
+            result = train(name, methods[name], seed, args.task, demos, work, budget, threads=1,
+                           reuse_changed=args.reuse_changed)
             bar.update()
             return job, result
         trained = dict(pool.map(train_one, jobs))
@@ -446,6 +498,12 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
                           f" | {statistics.fmean(r['train_s'] for r in runs) / 60:.1f}"
                           f" | {max(r['peak_rss_mib'] for r in runs):,} |")
     targets = target_lines(methods, trained, evaluated, latencies, seeds, metric_names)
+    changed = [f"- {name} seed {seed}: " + "; ".join(result["differences"])
+               for (name, seed), result in trained.items() if result.get("differences")]
+    if changed:
+        changed = ["## Reused runs whose settings differ from this invocation's", "",
+                   "Trained by an earlier invocation and reused with `--reuse-changed`; their numbers are of the "
+                   "settings they ran with:", "", *changed, ""]
     lines = header_lines(f"Side by side on {args.task} ({args.suite})", args.smoke, command, [
         f"budget: {budget.steps} training steps at batch {budget.batch_size} (lr {budget.lr}, warm-up {budget.warmup}),"
         f" seeds {seeds}, {budget.eval_episodes} evaluation episodes of {episode_length(args.task, budget)} steps per"
@@ -481,6 +539,8 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
           for name, m in methods.items()],
         "",
         f"Plots: `{out.with_suffix('').name}_success_vs_nfe.png`, `{out.with_suffix('').name}_latency.png`.",
+        "",
+        *changed,
     ]
     raw = {"command": command, "budget": budget.__dict__,
            "train": {f"{n}/seed{s}": r for (n, s), r in trained.items()},

@@ -4,6 +4,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
 
 import aga_step_cost  # noqa: E402
@@ -68,7 +70,7 @@ def test_experts_smoke_writes_a_table(tmp_path):
     assert "| Tactile place (waypoint expert" in text and raw["tactile_place_episodes"][0]["steps"] == 30
 
 
-def test_side_by_side_smoke_trains_evaluates_and_tables_msci_and_diffusion(tmp_path):
+def test_side_by_side_smoke_trains_evaluates_and_tables_msci_and_diffusion(tmp_path, monkeypatch):
     """Records 2 Kitchen demos, trains msci and LeRobot's diffusion for 2 steps with lerobot-train, scores
     each with lerobot-eval and times select_action: the whole runner, at a size that proves nothing."""
     import side_by_side
@@ -84,6 +86,20 @@ def test_side_by_side_smoke_trains_evaluates_and_tables_msci_and_diffusion(tmp_p
     assert raw["latency"]["msci/1 NFE"]["parameters"] < raw["latency"]["diffusion/DDPM 100"]["parameters"] * 2
     for plot in ("sbs_success_vs_nfe.png", "sbs_latency.png"):
         assert (tmp_path / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    # The finished runs are checked against what an invocation asks for, defaults included: a run of other
+    # settings stops the runner with the setting named, or with --reuse-changed is reused and listed.
+    work = tmp_path / "work"
+    assert side_by_side.run_differences(raw["train"]["msci/seed0"]["command"].split(), work / "train" / "msci" / "seed0") == []
+    changed = side_by_side.Method(("--policy.hidden_dim=32",), side_by_side.nfe_variants(1), "msci, narrower")
+    with pytest.raises(RuntimeError, match="policy.hidden_dim is 128 in the run, 32 now"):
+        side_by_side.train("msci", changed, 0, "kitchen", work / "demos", work, side_by_side.SMOKE_BUDGET, threads=1)
+    monkeypatch.setitem(side_by_side.SUITES["main"], "msci", changed)
+    assert side_by_side.main(["--smoke", "--work-dir", str(work), "--out", str(out), "--reuse-changed"]) == 0
+    text = out.read_text()
+    assert "## Reused runs whose settings differ from this invocation's" in text
+    assert "- msci seed 0: policy.hidden_dim is 128 in the run, 32 now" in text
+    assert "diffusion seed 0" not in text
 
 
 def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_images(tmp_path):
