@@ -134,6 +134,10 @@ CONSISTENCY_METHODS = {
     "msci_no_aga_mean_frac8_levels3": Method((*MEAN_OVER_J, "--policy.num_step_levels=3", *consistency_share(0.125)),
                                              nfe_variants(1), "AGA off, 4-8-2, L_MC averaged over j, on 1/8 of the "
                                              "batch, d >= 1/8: the k = 8 targets are 8 flow-matching Euler steps"),
+    **{f"msci_no_aga_mean_weighted{n}": Method(
+        (*MEAN_OVER_J, "--policy.weight_losses_by_batch_share=true", *consistency_share(1 / n)), nfe_variants(1),
+        f"AGA off, 4-8-2, L_MC averaged over j, on 1/{n} of the batch, each loss weighted by its share of the batch")
+       for n in (4, 8)},
     "msci_no_aga_4-2": Method((*NO_AGA, "--policy.consistency_schedule=4-2", *QUARTER), nfe_variants(1),
                               "AGA off, schedule 4-2 (no k = 8 phase), 1/4"),
     "msci_no_aga_levels3": Method((*NO_AGA, "--policy.num_step_levels=3", *QUARTER), nfe_variants(1),

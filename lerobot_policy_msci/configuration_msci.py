@@ -101,6 +101,13 @@ class MsciConfig(PreTrainedConfig):
 
         use_aga: Combine the two losses' gradients with AGA. False sums the losses (the Shortcut baseline
             uses False with the "2"-step targets of `consistency_schedule`).
+        weight_losses_by_batch_share: With use_aga False, weigh each loss by the share of the batch it is
+            computed on, (1 − f)·L_FM + f·L_MC for f the consistency share, so that every sample counts the
+            same, as in the Shortcut reference code's one MSE over the whole batch. The plain sum (False)
+            gives each of the few consistency samples the weight of (1 − f)/f flow samples; measured on
+            Kitchen at f = 1/8, the gradient of L_MC, averaged over 8 samples, then had 30-80% of the norm of
+            L_FM's at a cosine of about 0 (mostly noise), and L_FM ended 12% above plain flow matching's.
+            Must be False with use_aga True (AGA sets the weights).
         aga_c_init: Initial c, in (0, 1]. The paper's ablation finds 1.0 best.
         aga_gamma: γ of c_new = c·exp(γ(v2/v1 − 1)). Not given in the paper.
         aga_beta: β of the moving average c = βc + (1 − β)c_new, in [0, 1). Not given in the paper.
@@ -176,6 +183,7 @@ class MsciConfig(PreTrainedConfig):
 
     # Adaptive Gradient Allocation.
     use_aga: bool = True
+    weight_losses_by_batch_share: bool = False
     aga_c_init: float = 1.0
     aga_gamma: float = 0.5
     aga_beta: float = 0.9
@@ -240,6 +248,10 @@ class MsciConfig(PreTrainedConfig):
         _require(self.training_objective == "msci" or not self.use_aga, "use_aga",
                  f"False with training_objective={self.training_objective!r} (AGA combines two losses; it has one)",
                  self.use_aga)
+        _require(not self.weight_losses_by_batch_share or (self.training_objective == "msci" and not self.use_aga),
+                 "weight_losses_by_batch_share",
+                 f"False with use_aga=True or a one-loss training_objective (got use_aga={self.use_aga}, "
+                 f"training_objective={self.training_objective!r})", self.weight_losses_by_batch_share)
         _require(self.training_objective != "meanflow" or not self.do_mask_loss_for_padding,
                  "do_mask_loss_for_padding", "False with training_objective='meanflow'", self.do_mask_loss_for_padding)
         _require(self.meanflow_adaptive_weight_power >= 0.0, "meanflow_adaptive_weight_power", ">= 0",

@@ -234,6 +234,9 @@ class MsciPolicy(PreTrainedPolicy):
         if self.aga is not None and training:
             loss, aga_stats = self.aga(losses["loss_fm"], losses["loss_mc"], self.get_optim_params())
             info.update(aga_stats)
+        elif self.config.weight_losses_by_batch_share:
+            share = consistency_batch_size(actions.shape[0], self.config.consistency_fraction) / actions.shape[0]
+            loss = (1.0 - share) * losses["loss_fm"] + share * losses["loss_mc"]
         else:
             loss = sum(losses.values())
         if training:
@@ -347,7 +350,7 @@ class MsciModel(nn.Module):
     def _msci_losses(self, cond: Tensor, actions: Tensor, step_count: int, valid: Tensor | None,
                      generator: torch.Generator | None) -> dict[str, Tensor]:
         batch_size = actions.shape[0]
-        n_consistency = max(1, round(batch_size * self.config.consistency_fraction))
+        n_consistency = consistency_batch_size(batch_size, self.config.consistency_fraction)
         n_flow = batch_size - n_consistency
         if n_flow < 1:
             raise ValueError(f"msci training needs a batch of at least 2 samples (one for each loss), got {batch_size}")
@@ -389,6 +392,11 @@ class MsciModel(nn.Module):
         if self.config.consistency_loss_reduction == "mean":
             loss_mc = loss_mc / n_levels
         return {"loss_fm": loss_fm, "loss_mc": loss_mc}
+
+
+def consistency_batch_size(batch_size: int, fraction: float) -> int:
+    """How many samples of a batch get the consistency loss: ``fraction`` of it, at least one."""
+    return max(1, round(batch_size * fraction))
 
 
 def _masked_mse(pred: Tensor, target: Tensor, valid: Tensor | None) -> Tensor:

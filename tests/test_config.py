@@ -31,6 +31,8 @@ from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
         ("training_objective", "flow_matching", "use_aga must be False with training_objective='flow_matching'"),
         ("training_objective", "meanflow", "use_aga must be False with training_objective='meanflow'"),
         ("meanflow_adaptive_weight_power", -1.0, "meanflow_adaptive_weight_power must be >= 0"),
+        ("weight_losses_by_batch_share", True,
+         "weight_losses_by_batch_share must be False with use_aga=True or a one-loss training_objective"),
     ],
 )
 def test_invalid_values_are_rejected_with_the_field_name(field, value, message):

@@ -221,6 +221,18 @@ def test_consistency_loss_mean_is_the_sum_over_step_multiples_divided_by_their_c
     assert losses["mean"] == pytest.approx(losses["sum"] / 3, rel=1e-5)
 
 
+def test_weight_losses_by_batch_share_weighs_each_loss_by_its_samples():
+    # Batch 8 at fraction 1/4: 2 consistency samples and 6 flow samples.
+    torch.manual_seed(0)
+    policy = _policy(with_image=False, consistency_schedule="4", use_aga=False, consistency_fraction=0.25,
+                     weight_losses_by_batch_share=True)
+    for parameter in policy.model.velocity.parameters():
+        torch.nn.init.normal_(parameter, std=0.2)
+    loss, info = policy.forward(_train_batch(policy, batch_size=8))
+    assert info["loss_mc"] > 0
+    assert loss.item() == pytest.approx(0.75 * info["loss_fm"] + 0.25 * info["loss_mc"], rel=1e-5)
+
+
 @pytest.mark.parametrize("ground", [True, False])
 def test_consistency_teacher_is_grounded_at_the_finest_step_size(ground):
     # num_step_levels 3 with k = 8: every consistency sample has d = 1/8, the finest level.
