@@ -152,8 +152,12 @@ TOUCH_METHODS = {
     "vision_only": Method((f"--policy.excluded_observation_features=[{','.join(TACTILE_KEYS)}]",), nfe_variants(1),
                           "front camera + state: the tactile images are excluded"),
 }
+# The objective `make demo` trains (and the smaller share that scored best) beside the baselines it must
+# beat; the same names as in the other suites, so their finished runs are reused.
+BASELINE_METHODS = {name: CONSISTENCY_METHODS[name] for name in ("msci_no_aga_mean_frac8", "msci_no_aga_mean_frac16")}
+BASELINE_METHODS |= {name: MAIN_METHODS[name] for name in ("flow_matching", "diffusion")}
 SUITES = {"main": MAIN_METHODS, "ablations": ABLATION_METHODS, "consistency": CONSISTENCY_METHODS,
-          "touch": TOUCH_METHODS}
+          "touch": TOUCH_METHODS, "baselines": BASELINE_METHODS}
 
 
 @dataclass(frozen=True)
