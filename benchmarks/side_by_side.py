@@ -14,8 +14,8 @@ seed runs `lerobot-train`, then `lerobot-eval` once per variant (NFE, sampler) w
 times `select_action` on that checkpoint. Finished runs are reused, so an interrupted benchmark picks up
 where it stopped (`--fresh` starts over). A finished run is checked against the invocation first: if its
 data, budget or any policy setting differs, a changed default included, the runner stops and names the
-setting (`--reuse-changed` reuses it and lists the difference in the results file). Writes `benchmarks/results/side_by_side_<task>_<suite>.md`
-with the table, the raw numbers as JSON beside it, and PNG plots: success vs NFE and latency bars.
+setting (`--reuse-changed` reuses it and lists the difference in the results file). Writes
+`benchmarks/results/side_by_side_<task>_<suite>.md` with the table, the raw numbers as JSON beside it, and PNG plots: success vs NFE and latency bars.
 """
 
 from __future__ import annotations
@@ -506,12 +506,11 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
                           f" | {statistics.fmean(r['train_s'] for r in runs) / 60:.1f}"
                           f" | {max(r['peak_rss_mib'] for r in runs):,} |")
     targets = target_lines(methods, trained, evaluated, latencies, seeds, metric_names)
-    changed = [f"- {name} seed {seed}: " + "; ".join(result["differences"])
-               for (name, seed), result in trained.items() if result.get("differences")]
-    if changed:
-        changed = ["## Reused runs whose settings differ from this invocation's", "",
-                   "Trained by an earlier invocation and reused with `--reuse-changed`; their numbers are of the "
-                   "settings they ran with:", "", *changed, ""]
+    changed_runs = [f"- {name} seed {seed}: " + "; ".join(result["differences"])
+                    for (name, seed), result in trained.items() if result["differences"]]
+    changed_section = ["## Reused runs whose settings differ from this invocation's", "",
+                       "Trained by an earlier invocation and reused with `--reuse-changed`; their numbers are of "
+                       "the settings they ran with:", "", *changed_runs, ""] if changed_runs else []
     lines = header_lines(f"Side by side on {args.task} ({args.suite})", args.smoke, command, [
         f"budget: {budget.steps} training steps at batch {budget.batch_size} (lr {budget.lr}, warm-up {budget.warmup}),"
         f" seeds {seeds}, {budget.eval_episodes} evaluation episodes of {episode_length(args.task, budget)} steps per"
@@ -548,7 +547,7 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
         "",
         f"Plots: `{out.with_suffix('').name}_success_vs_nfe.png`, `{out.with_suffix('').name}_latency.png`.",
         "",
-        *changed,
+        *changed_section,
     ]
     raw = {"command": command, "budget": budget.__dict__,
            "train": {f"{n}/seed{s}": r for (n, s), r in trained.items()},

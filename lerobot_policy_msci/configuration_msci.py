@@ -105,9 +105,10 @@ class MsciConfig(PreTrainedConfig):
             computed on, (1 − f)·L_FM + f·L_MC for f the consistency share, so that every sample counts the
             same, as in the Shortcut reference code's one MSE over the whole batch. The plain sum (False)
             gives each of the few consistency samples the weight of (1 − f)/f flow samples; measured on
-            Kitchen at f = 1/8, the gradient of L_MC, averaged over 8 samples, then had 30-80% of the norm of
-            L_FM's at a cosine of about 0 (mostly noise), and L_FM ended 12% above plain flow matching's.
-            Must be False with use_aga True (AGA sets the weights).
+            Kitchen at f = 1/8, the gradient of L_MC, averaged over 8 samples, then had 25-80% of the norm of
+            L_FM's at a cosine of about 0 (mostly noise), and L_FM ended 10-20% above plain flow matching's.
+            With the weighting L_FM ended at 0.118 instead of 0.125 and p1 at 1 NFE was unchanged (0.25; one
+            seed, AGA off, mean over j). Must be False with use_aga True (AGA sets the weights).
         aga_c_init: Initial c, in (0, 1]. The paper's ablation finds 1.0 best.
         aga_gamma: γ of c_new = c·exp(γ(v2/v1 − 1)). Not given in the paper.
         aga_beta: β of the moving average c = βc + (1 − β)c_new, in [0, 1). Not given in the paper.
