@@ -15,7 +15,8 @@ times `select_action` on that checkpoint. Finished runs are reused, so an interr
 where it stopped (`--fresh` starts over). A finished run is checked against the invocation first: if its
 data, budget or any policy setting differs, a changed default included, the runner stops and names the
 setting (`--reuse-changed` reuses it and lists the difference in the results file). Writes
-`benchmarks/results/side_by_side_<task>_<suite>.md` with the table, the raw numbers as JSON beside it, and PNG plots: success vs NFE and latency bars.
+`benchmarks/results/side_by_side_<task>_<suite>.md` with the table, the raw numbers as JSON beside it,
+and PNG plots: success vs NFE and latency bars.
 """
 
 from __future__ import annotations

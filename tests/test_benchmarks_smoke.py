@@ -90,7 +90,8 @@ def test_side_by_side_smoke_trains_evaluates_and_tables_msci_and_diffusion(tmp_p
     # The finished runs are checked against what an invocation asks for, defaults included: a run of other
     # settings stops the runner with the setting named, or with --reuse-changed is reused and listed.
     work = tmp_path / "work"
-    assert side_by_side.run_differences(raw["train"]["msci/seed0"]["command"].split(), work / "train" / "msci" / "seed0") == []
+    msci_command = raw["train"]["msci/seed0"]["command"].split()
+    assert side_by_side.run_differences(msci_command, work / "train" / "msci" / "seed0") == []
     changed = side_by_side.Method(("--policy.hidden_dim=32",), side_by_side.nfe_variants(1), "msci, narrower")
     with pytest.raises(RuntimeError, match="policy.hidden_dim is 128 in the run, 32 now"):
         side_by_side.train("msci", changed, 0, "kitchen", work / "demos", work, side_by_side.SMOKE_BUDGET, threads=1)
