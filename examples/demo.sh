@@ -13,6 +13,7 @@ OUT=${OUT:-outputs/demo}
 DEMO_EPISODES=${DEMO_EPISODES:-80}
 STEPS=${STEPS:-2800}
 EVAL_EPISODES=${EVAL_EPISODES:-50}
+NUM_SUBTASKS=${NUM_SUBTASKS:-4}
 EPISODE_LENGTH=${EPISODE_LENGTH:-450}
 LATENCY_CHUNKS=${LATENCY_CHUNKS:-100}
 TRAIN_ARGS=${TRAIN_ARGS:-}
@@ -26,7 +27,8 @@ say() { echo -e "\n=== [$(( $(date +%s) - start ))s] $*"; }
 say "1/4 recording $DEMO_EPISODES scripted-expert Kitchen episodes (failures are dropped)"
 if [ ! -f "$OUT/demos/meta/info.json" ]; then
   rm -rf "$OUT/demos"
-  msci-record-demos --task kitchen --episodes "$DEMO_EPISODES" --root "$OUT/demos" --repo-id local/msci_kitchen_demo
+  msci-record-demos --task kitchen --episodes "$DEMO_EPISODES" --num-subtasks "$NUM_SUBTASKS" \
+    --root "$OUT/demos" --repo-id local/msci_kitchen_demo
 fi
 
 say "2/4 training msci for $STEPS steps with lerobot-train"
@@ -45,7 +47,7 @@ CKPT="$OUT/train/checkpoints/last/pretrained_model"
 say "3/4 evaluating $EVAL_EPISODES episodes at 1 NFE with lerobot-eval"
 rm -rf "$OUT/eval"
 lerobot-eval --policy.path="$CKPT" --policy.device=cpu \
-  --env.type=msci_kitchen --env.episode_length="$EPISODE_LENGTH" --env.render_width=96 --env.render_height=96 \
+  --env.type=msci_kitchen --env.num_subtasks="$NUM_SUBTASKS" --env.episode_length="$EPISODE_LENGTH" --env.render_width=96 --env.render_height=96 \
   --eval.n_episodes="$EVAL_EPISODES" --eval.batch_size=$(( EVAL_EPISODES < 10 ? EVAL_EPISODES : 10 )) --eval.use_async_envs=false \
   --output_dir="$OUT/eval"
 

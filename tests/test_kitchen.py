@@ -62,6 +62,25 @@ def test_env_config_matches_the_dataset_features():
                                 "environment_state": "observation.environment_state"}
     with pytest.raises(ValueError, match="episode_length must be >= 1"):
         MsciKitchenEnvConfig(episode_length=0)
+    assert cfg.num_subtasks == 4 and cfg.gym_kwargs["num_subtasks"] == 4
+    for bad in (0, 5):
+        with pytest.raises(ValueError, match=f"num_subtasks must be in 1..4; got {bad}"):
+            MsciKitchenEnvConfig(num_subtasks=bad)
+
+
+def test_one_subtask_episode_succeeds_and_ends_at_its_first_subtask():
+    """num_subtasks=1: whichever subtask the expert does first ends the episode as a success; the full
+    task would go on (its is_success needs all four)."""
+    from lerobot_policy_msci.envs.record_demos import run_kitchen_expert
+
+    short = gym.make(KITCHEN_GYM_ID, max_episode_steps=200, num_subtasks=1)
+    frames, info = run_kitchen_expert(short, seed=0, rng=np.random.default_rng(0))
+    short.close()
+    assert len(info["order"]) == 1 and info["completed"] == info["order"], info
+    assert info["is_success"] and info["n_completed"] == 1
+    assert len(frames) < 200  # it ended at the success, not at the time limit
+    with pytest.raises(ValueError, match="num_subtasks must be in 1..4, got 0"):
+        MsciKitchenEnv(num_subtasks=0)
 
 
 def test_kitchen_metrics():

@@ -9,6 +9,7 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from . import KITCHEN_GYM_ID, TACTILE_PLACE_GYM_ID
+from .kitchen import SUBTASKS
 
 
 @EnvConfig.register_subclass("msci_kitchen")
@@ -16,13 +17,15 @@ from . import KITCHEN_GYM_ID, TACTILE_PLACE_GYM_ID
 class MsciKitchenEnvConfig(EnvConfig):
     """Franka Kitchen with state observations: microwave, kettle, light switch and slide cabinet.
 
-    ``lerobot-eval --env.type=msci_kitchen`` reports the success rate of all four subtasks; each
-    episode's return is its number of completed subtasks, from which ``kitchen_metrics`` gives
-    Diffusion Policy's p1..p4.
+    ``lerobot-eval --env.type=msci_kitchen`` reports the success rate of ``num_subtasks`` subtasks (all
+    four by default); each episode's return is its number of completed subtasks, from which
+    ``kitchen_metrics`` gives Diffusion Policy's p1..p4.
 
     Args:
         episode_length: Steps per episode; a full four-subtask chain takes the expert about 350.
         start_noise_rad: Uniform noise on the arm's start joints (the env has none of its own).
+        num_subtasks: Subtasks (any of the four) after which an episode succeeds and ends; 4 is Diffusion
+            Policy's benchmark, fewer make a shorter task (its demos must be recorded with the same count).
         render_width, render_height: Size of the frames ``render()`` returns (lerobot-eval's videos).
     """
 
@@ -30,6 +33,7 @@ class MsciKitchenEnvConfig(EnvConfig):
     fps: int = 12  # the env's control period is 0.08 s
     episode_length: int = 450
     start_noise_rad: float = 0.03
+    num_subtasks: int = len(SUBTASKS)
     render_width: int = 224
     render_height: int = 224
     features: dict[str, PolicyFeature] = field(default_factory=lambda: {
@@ -46,6 +50,8 @@ class MsciKitchenEnvConfig(EnvConfig):
             raise ValueError(f"MsciKitchenEnvConfig.episode_length must be >= 1; got {self.episode_length}")
         if self.start_noise_rad < 0:
             raise ValueError(f"MsciKitchenEnvConfig.start_noise_rad must be >= 0; got {self.start_noise_rad}")
+        if not 1 <= self.num_subtasks <= len(SUBTASKS):
+            raise ValueError(f"MsciKitchenEnvConfig.num_subtasks must be in 1..{len(SUBTASKS)}; got {self.num_subtasks}")
 
     @property
     def package_name(self) -> str:
@@ -58,7 +64,8 @@ class MsciKitchenEnvConfig(EnvConfig):
     @property
     def gym_kwargs(self) -> dict:
         return {"max_episode_steps": self.episode_length, "start_noise_rad": self.start_noise_rad,
-                "render_width": self.render_width, "render_height": self.render_height}
+                "num_subtasks": self.num_subtasks, "render_width": self.render_width,
+                "render_height": self.render_height}
 
 
 TACTILE_CAMERAS = ("front", "tactile_left", "tactile_right")

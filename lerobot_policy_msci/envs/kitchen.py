@@ -3,6 +3,8 @@
 Every episode asks for the same four subtasks as Diffusion Policy's Kitchen benchmark: microwave,
 kettle, light switch and slide cabinet, in any order. The env itself has no start randomisation, so
 the robot's start joints get uniform noise, which makes demos and evaluation episodes differ.
+``num_subtasks`` < 4 makes a shorter task: the episode succeeds and ends once that many of the four
+(any of them) are done.
 
 Observations (LeRobot names after `preprocess_observation`):
 - ``agent_pos`` -> ``observation.state``: the 9 robot joint positions (7 arm, 2 fingers);
@@ -11,7 +13,8 @@ These are the robot and object positions of the env's 59-dimensional observation
 left out, as in Diffusion Policy's low-dimensional Kitchen setup).
 
 The reward of a step is the number of subtasks completed at that step, so an episode's return is its
-number of completed subtasks; ``info["is_success"]`` is True once all four are done. Diffusion
+number of completed subtasks; ``info["is_success"]`` is True once ``num_subtasks`` (all four by
+default) are done. Diffusion
 Policy's metric p1..p4 (the fraction of episodes that complete at least 1..4 subtasks) follows from
 the per-episode returns that ``lerobot-eval`` writes (see ``kitchen_metrics``).
 """
@@ -36,7 +39,7 @@ class MsciKitchenEnv(gym.Env):
     task_description = TASK_DESCRIPTION
 
     def __init__(self, start_noise_rad: float = 0.03, render_width: int = 224, render_height: int = 224,
-                 render_mode: str = "rgb_array"):
+                 render_mode: str = "rgb_array", num_subtasks: int = len(SUBTASKS)):
         """The episode length is the TimeLimit that ``gym.make("msci/Kitchen-v0", max_episode_steps=...)``
         puts around this env (450 by default)."""
         import gymnasium_robotics
@@ -44,6 +47,9 @@ class MsciKitchenEnv(gym.Env):
         gym.register_envs(gymnasium_robotics)
         if start_noise_rad < 0:
             raise ValueError(f"start_noise_rad must be >= 0, got {start_noise_rad}")
+        if not 1 <= num_subtasks <= len(SUBTASKS):
+            raise ValueError(f"num_subtasks must be in 1..{len(SUBTASKS)}, got {num_subtasks}")
+        self.num_subtasks = num_subtasks
         self.render_mode = render_mode
         self.start_noise_rad = start_noise_rad
         # The bare env, without its own TimeLimit: the one of this env's registration applies.
@@ -97,9 +103,9 @@ class MsciKitchenEnv(gym.Env):
         obs, _, terminated, truncated, info = self.kitchen.step(np.asarray(action, dtype=np.float64))
         new = [task for task in info["step_task_completions"] if task not in self.completed]
         self.completed.extend(new)
-        info = {"is_success": len(self.completed) == len(SUBTASKS), "n_completed": len(self.completed),
-                "completed": list(self.completed)}
-        return self.split_observation(obs["observation"]), float(len(new)), terminated, truncated, info
+        success = len(self.completed) >= self.num_subtasks
+        info = {"is_success": success, "n_completed": len(self.completed), "completed": list(self.completed)}
+        return self.split_observation(obs["observation"]), float(len(new)), terminated or success, truncated, info
 
     def render(self):
         return self.kitchen.render()

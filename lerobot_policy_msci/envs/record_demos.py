@@ -47,12 +47,13 @@ KITCHEN_FEATURES = {
 
 
 def run_kitchen_expert(env, seed: int, rng: np.random.Generator) -> tuple[list[dict], dict]:
-    """One expert episode with a subtask order drawn from ``rng``; returns its frames and the final info
-    (``is_success``, ``completed``) with the ``order`` added."""
+    """One expert episode with a subtask order drawn from ``rng`` (as many subtasks as the env's
+    ``num_subtasks``); returns its frames and the final info (``is_success``, ``completed``) with the
+    ``order`` added."""
     from .kitchen_expert import KitchenIKExpert
 
     obs, _ = env.reset(seed=seed)
-    order = [str(task) for task in rng.permutation(SUBTASKS)]
+    order = [str(task) for task in rng.permutation(SUBTASKS)[:env.unwrapped.num_subtasks]]
     expert = KitchenIKExpert(order)
     frames = []
     while True:
@@ -65,14 +66,15 @@ def run_kitchen_expert(env, seed: int, rng: np.random.Generator) -> tuple[list[d
 
 
 def record_kitchen(root: Path, repo_id: str, episodes: int, seed: int = 0, episode_length: int = 450,
-                   start_noise_rad: float = 0.03) -> RecordingSummary:
+                   start_noise_rad: float = 0.03, num_subtasks: int = len(SUBTASKS)) -> RecordingSummary:
     import gymnasium as gym
 
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from . import KITCHEN_GYM_ID
 
-    env = gym.make(KITCHEN_GYM_ID, max_episode_steps=episode_length, start_noise_rad=start_noise_rad)
+    env = gym.make(KITCHEN_GYM_ID, max_episode_steps=episode_length, start_noise_rad=start_noise_rad,
+                   num_subtasks=num_subtasks)
     dataset = LeRobotDataset.create(repo_id=repo_id, fps=12, features=KITCHEN_FEATURES, root=root,
                                     robot_type="franka_kitchen", use_videos=False)
     return _record_successes(env, dataset, run_kitchen_expert, episodes, seed, TASK_DESCRIPTION, "kitchen expert")
@@ -221,6 +223,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repo-id", default=None, help="dataset repo id (default local/msci_<task>)")
     parser.add_argument("--episode-length", type=int, default=None, help="default 450 (kitchen), 300 (pusht), 200 (tactile_place)")
     parser.add_argument("--start-noise-rad", type=float, default=0.03, help="kitchen only")
+    parser.add_argument("--num-subtasks", type=int, default=len(SUBTASKS),
+                        help="kitchen only: subtasks per episode, any of the four (evaluate with the same "
+                             "--env.num_subtasks)")
     parser.add_argument("--obs-type", default="pixels_agent_pos",
                         choices=["pixels_agent_pos", "environment_state_agent_pos"], help="pusht only")
     parser.add_argument("--observation-size", type=int, default=96,
@@ -231,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     repo_id = args.repo_id or f"local/msci_{args.task}"
     if args.task == "kitchen":
         summary = record_kitchen(args.root, repo_id, args.episodes, args.seed, args.episode_length or 450,
-                                 args.start_noise_rad)
+                                 args.start_noise_rad, args.num_subtasks)
     elif args.task == "pusht":
         summary = record_pusht(args.root, repo_id, args.episodes, args.seed, args.obs_type, args.episode_length or 300)
     else:
