@@ -1,20 +1,26 @@
 #!/usr/bin/env bash
 # The main job, with the stock LeRobot CLIs: record Franka Kitchen demos with the scripted expert,
-# train msci with lerobot-train, score it with lerobot-eval, then print p1..p4 and the per-chunk
-# latency. `make demo` runs it inside the project's .venv (built first if missing).
+# train msci with lerobot-train, score it with lerobot-eval, then print the success rate (p1..pN) and
+# the per-chunk latency. `make demo` runs it inside the project's .venv (built first if missing).
+#
+# By default each episode asks for one subtask, any of the four (the expert picks one at random, so the
+# demos are multimodal): the full four-subtask chain needs more training than 30 CPU minutes allow
+# (README, "Measured so far"). NUM_SUBTASKS=4 EPISODE_LENGTH=450 runs Diffusion Policy's benchmark task.
 #
 #   bash examples/demo.sh                      # defaults measured in the README (2-core CPU)
 #   STEPS=500 EVAL_EPISODES=10 bash examples/demo.sh   # a quicker, weaker run
 #   TRAIN_ARGS="--policy.use_aga=true" bash examples/demo.sh   # extra lerobot-train arguments
-#   (also DEMO_EPISODES, EPISODE_LENGTH, LATENCY_CHUNKS, OUT)
+#   (also DEMO_EPISODES, N_ACTION_STEPS, LATENCY_CHUNKS, OUT)
 set -euo pipefail
 
 OUT=${OUT:-outputs/demo}
 DEMO_EPISODES=${DEMO_EPISODES:-80}
 STEPS=${STEPS:-2800}
 EVAL_EPISODES=${EVAL_EPISODES:-50}
-NUM_SUBTASKS=${NUM_SUBTASKS:-4}
-EPISODE_LENGTH=${EPISODE_LENGTH:-450}
+NUM_SUBTASKS=${NUM_SUBTASKS:-1}
+EPISODE_LENGTH=${EPISODE_LENGTH:-200}
+# One-step chunks are cheap, so the policy replans every 4 actions instead of the default 8.
+N_ACTION_STEPS=${N_ACTION_STEPS:-4}
 LATENCY_CHUNKS=${LATENCY_CHUNKS:-100}
 TRAIN_ARGS=${TRAIN_ARGS:-}
 export MUJOCO_GL=${MUJOCO_GL:-egl} HF_HUB_OFFLINE=1
@@ -24,7 +30,7 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 start=$(date +%s)
 say() { echo -e "\n=== [$(( $(date +%s) - start ))s] $*"; }
 
-say "1/4 recording $DEMO_EPISODES scripted-expert Kitchen episodes (failures are dropped)"
+say "1/4 recording $DEMO_EPISODES scripted-expert Kitchen episodes of $NUM_SUBTASKS subtask(s) (failures are dropped)"
 if [ ! -f "$OUT/demos/meta/info.json" ]; then
   rm -rf "$OUT/demos"
   msci-record-demos --task kitchen --episodes "$DEMO_EPISODES" --num-subtasks "$NUM_SUBTASKS" \
@@ -38,7 +44,7 @@ lerobot-train \
   --policy.type=msci --policy.push_to_hub=false --policy.device=cpu \
   --policy.hidden_dim=128 --policy.num_heads=4 --policy.obs_token_dim=128 --policy.fusion_num_layers=1 \
   --policy.use_aga=false --policy.consistency_loss_reduction=mean \
-  --policy.optimizer_lr=5e-4 --policy.scheduler_warmup_steps=200 \
+  --policy.optimizer_lr=5e-4 --policy.scheduler_warmup_steps=200 --policy.n_action_steps="$N_ACTION_STEPS" \
   --policy.consistency_schedule_steps="$STEPS" --steps="$STEPS" --batch_size=64 \
   --num_workers=1 --save_freq="$STEPS" --log_freq=200 --wandb.enable=false \
   --output_dir="$OUT/train" $TRAIN_ARGS
@@ -47,12 +53,13 @@ CKPT="$OUT/train/checkpoints/last/pretrained_model"
 say "3/4 evaluating $EVAL_EPISODES episodes at 1 NFE with lerobot-eval"
 rm -rf "$OUT/eval"
 lerobot-eval --policy.path="$CKPT" --policy.device=cpu \
-  --env.type=msci_kitchen --env.num_subtasks="$NUM_SUBTASKS" --env.episode_length="$EPISODE_LENGTH" --env.render_width=96 --env.render_height=96 \
+  --env.type=msci_kitchen --env.num_subtasks="$NUM_SUBTASKS" --env.episode_length="$EPISODE_LENGTH" \
+  --env.render_width=96 --env.render_height=96 \
   --eval.n_episodes="$EVAL_EPISODES" --eval.batch_size=$(( EVAL_EPISODES < 10 ? EVAL_EPISODES : 10 )) --eval.use_async_envs=false \
   --output_dir="$OUT/eval"
 
 say "4/4 results"
-echo "Kitchen, $EVAL_EPISODES episodes, 1 NFE (p_k = fraction of episodes completing at least k of the 4 subtasks):"
-msci-kitchen-metrics "$OUT/eval/eval_info.json"
+echo "Kitchen, $EVAL_EPISODES episodes, 1 NFE (p_k = fraction of episodes completing at least k of $NUM_SUBTASKS subtask(s)):"
+msci-kitchen-metrics "$OUT/eval/eval_info.json" --num-subtasks "$NUM_SUBTASKS"
 python "$(dirname "$0")/../benchmarks/inference_latency.py" --checkpoint "$CKPT" --chunks "$LATENCY_CHUNKS"
 say "done in $(( ($(date +%s) - start) / 60 )) min; videos of 10 episodes in $OUT/eval/videos"

@@ -19,6 +19,8 @@ def test_demo_script_runs_every_stage_and_prints_the_results(tmp_path):
     assert proc.returncode == 0, log[-5000:]
     for stage in ("1/4 recording", "2/4 training msci for 2 steps", "3/4 evaluating 1 episodes", "4/4 results"):
         assert stage in log
-    assert re.search(r"p1=\d\.\d{3}  p2=\d\.\d{3}  p3=\d\.\d{3}  p4=\d\.\d{3}", log)
+    # The default task asks for one subtask, so only p1 is printed.
+    assert "completing at least k of 1 subtask(s)" in log
+    assert re.search(r"p1=\d\.\d{3}\n", log) and "p2=" not in log
     assert re.search(r"new chunk median \d+\.\d ms, p95 \d+\.\d ms", log)
     assert (tmp_path / "demo" / "train" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()

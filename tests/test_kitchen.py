@@ -87,6 +87,9 @@ def test_kitchen_metrics():
     assert kitchen_metrics([0, 1, 4, 2]) == {"p1": 0.75, "p2": 0.5, "p3": 0.25, "p4": 0.25}
     info = {"per_task": [{"metrics": {"sum_rewards": [4.0, 3.0]}}, {"metrics": {"sum_rewards": [0.0]}}]}
     assert kitchen_metrics_from_eval_info(info)["p3"] == pytest.approx(2 / 3)
+    assert kitchen_metrics([0, 1, 1], num_subtasks=1) == {"p1": pytest.approx(2 / 3)}
+    with pytest.raises(ValueError, match="completed 4 subtasks, more than num_subtasks=2"):
+        kitchen_metrics_from_eval_info(info, num_subtasks=2)
 
 
 @pytest.fixture(scope="module")

@@ -114,11 +114,11 @@ class MsciKitchenEnv(gym.Env):
         self.kitchen.close()
 
 
-def kitchen_metrics_from_eval_info(eval_info: dict) -> dict[str, float]:
-    """p1..p4 from the ``eval_info.json`` that ``lerobot-eval --env.type=msci_kitchen`` writes: each
-    episode's sum of rewards is its number of completed subtasks."""
+def kitchen_metrics_from_eval_info(eval_info: dict, num_subtasks: int = len(SUBTASKS)) -> dict[str, float]:
+    """p1..p<num_subtasks> from the ``eval_info.json`` that ``lerobot-eval --env.type=msci_kitchen`` writes:
+    each episode's sum of rewards is its number of completed subtasks."""
     completed = [round(r) for task in eval_info["per_task"] for r in task["metrics"]["sum_rewards"]]
-    return kitchen_metrics(completed)
+    return kitchen_metrics(completed, num_subtasks)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -128,16 +128,24 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("eval_info", help="the eval_info.json of a lerobot-eval run on --env.type=msci_kitchen")
+    parser.add_argument("--num-subtasks", type=int, default=len(SUBTASKS),
+                        help="the run's --env.num_subtasks: p1..p<this> are printed")
     args = parser.parse_args(argv)
     with open(args.eval_info) as f:
-        metrics = kitchen_metrics_from_eval_info(json.load(f))
+        metrics = kitchen_metrics_from_eval_info(json.load(f), args.num_subtasks)
     print("  ".join(f"{k}={v:.3f}" for k, v in metrics.items()))
     return 0
 
 
-def kitchen_metrics(completed_per_episode: Sequence[int]) -> dict[str, float]:
-    """Diffusion Policy's p1..p4: the fraction of episodes that complete at least k subtasks."""
+def kitchen_metrics(completed_per_episode: Sequence[int], num_subtasks: int = len(SUBTASKS)) -> dict[str, float]:
+    """Diffusion Policy's p1..p4 (p1..p<num_subtasks> for a shorter task): the fraction of episodes that
+    complete at least k subtasks."""
     counts = np.asarray(completed_per_episode)
     if counts.size == 0:
         raise ValueError("kitchen_metrics needs at least one episode")
-    return {f"p{k}": float((counts >= k).mean()) for k in range(1, len(SUBTASKS) + 1)}
+    if not 1 <= num_subtasks <= len(SUBTASKS):
+        raise ValueError(f"num_subtasks must be in 1..{len(SUBTASKS)}, got {num_subtasks}")
+    if counts.max() > num_subtasks:
+        raise ValueError(f"an episode completed {counts.max()} subtasks, more than num_subtasks={num_subtasks}: "
+                         "pass the run's --env.num_subtasks")
+    return {f"p{k}": float((counts >= k).mean()) for k in range(1, num_subtasks + 1)}
