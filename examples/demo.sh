@@ -31,16 +31,18 @@ start=$(date +%s)
 say() { echo -e "\n=== [$(( $(date +%s) - start ))s] $*"; }
 
 say "1/4 recording $DEMO_EPISODES scripted-expert Kitchen episodes of $NUM_SUBTASKS subtask(s) (failures are dropped)"
-if [ ! -f "$OUT/demos/meta/info.json" ]; then
-  rm -rf "$OUT/demos"
+# Demos of an earlier run are reused only if they were recorded for the same number of subtasks.
+DEMOS="$OUT/demos_${NUM_SUBTASKS}_subtasks"
+if [ ! -f "$DEMOS/meta/info.json" ]; then
+  rm -rf "$DEMOS"
   msci-record-demos --task kitchen --episodes "$DEMO_EPISODES" --num-subtasks "$NUM_SUBTASKS" \
-    --root "$OUT/demos" --repo-id local/msci_kitchen_demo
+    --root "$DEMOS" --repo-id local/msci_kitchen_demo
 fi
 
 say "2/4 training msci for $STEPS steps with lerobot-train"
 rm -rf "$OUT/train"
 lerobot-train \
-  --dataset.repo_id=local/msci_kitchen_demo --dataset.root="$OUT/demos" \
+  --dataset.repo_id=local/msci_kitchen_demo --dataset.root="$DEMOS" \
   --policy.type=msci --policy.push_to_hub=false --policy.device=cpu \
   --policy.hidden_dim=128 --policy.num_heads=4 --policy.obs_token_dim=128 --policy.fusion_num_layers=1 \
   --policy.use_aga=false --policy.consistency_loss_reduction=mean \
