@@ -62,6 +62,10 @@ def main(out_path: str) -> None:
             ref_optimizer.zero_grad()
     with open(out_path.replace("RANK", str(rank)), "w") as f:
         json.dump(results, f)
+    # Exiting with the gloo process group alive can abort in its threads' teardown ("terminate called
+    # without an active exception"; seen once in CI on a loaded machine), so destroy it first.
+    accelerator.wait_for_everyone()
+    accelerator.end_training()
 
 
 if __name__ == "__main__":
