@@ -14,9 +14,9 @@ left out, as in Diffusion Policy's low-dimensional Kitchen setup).
 
 The reward of a step is the number of subtasks completed at that step, so an episode's return is its
 number of completed subtasks; ``info["is_success"]`` is True once ``num_subtasks`` (all four by
-default) are done. Diffusion
-Policy's metric p1..p4 (the fraction of episodes that complete at least 1..4 subtasks) follows from
-the per-episode returns that ``lerobot-eval`` writes (see ``kitchen_metrics``).
+default) are done. Diffusion Policy's metric p1..p4 (the fraction of episodes that complete at least
+1..4 subtasks) follows from the per-episode returns that ``lerobot-eval`` writes (see
+``kitchen_metrics``).
 """
 
 from __future__ import annotations
