@@ -32,6 +32,13 @@ ROBOT_QPOS = slice(0, 9)
 OBJECT_QPOS = slice(18, 39)
 
 
+def check_num_subtasks(num_subtasks: int) -> int:
+    """``num_subtasks`` if it is a valid count of subtasks per episode (1..4), else a ValueError."""
+    if not 1 <= num_subtasks <= len(SUBTASKS):
+        raise ValueError(f"num_subtasks must be in 1..{len(SUBTASKS)}, got {num_subtasks}")
+    return num_subtasks
+
+
 class MsciKitchenEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
     # lerobot-eval asks every env for these (a failed call shuts down an async vector env's worker).
@@ -47,9 +54,7 @@ class MsciKitchenEnv(gym.Env):
         gym.register_envs(gymnasium_robotics)
         if start_noise_rad < 0:
             raise ValueError(f"start_noise_rad must be >= 0, got {start_noise_rad}")
-        if not 1 <= num_subtasks <= len(SUBTASKS):
-            raise ValueError(f"num_subtasks must be in 1..{len(SUBTASKS)}, got {num_subtasks}")
-        self.num_subtasks = num_subtasks
+        self.num_subtasks = check_num_subtasks(num_subtasks)
         self.render_mode = render_mode
         self.start_noise_rad = start_noise_rad
         # The bare env, without its own TimeLimit: the one of this env's registration applies.
@@ -143,8 +148,7 @@ def kitchen_metrics(completed_per_episode: Sequence[int], num_subtasks: int = le
     counts = np.asarray(completed_per_episode)
     if counts.size == 0:
         raise ValueError("kitchen_metrics needs at least one episode")
-    if not 1 <= num_subtasks <= len(SUBTASKS):
-        raise ValueError(f"num_subtasks must be in 1..{len(SUBTASKS)}, got {num_subtasks}")
+    check_num_subtasks(num_subtasks)
     if counts.max() > num_subtasks:
         raise ValueError(f"an episode completed {counts.max()} subtasks, more than num_subtasks={num_subtasks}: "
                          "pass the run's --env.num_subtasks")
