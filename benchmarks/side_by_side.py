@@ -32,7 +32,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import draccus
@@ -149,11 +149,15 @@ CONSISTENCY_METHODS = {
                               nfe_variants(1), "AGA off, 4-8-2, targets from an EMA of the network (decay 0.99), 1/4"),
 }
 TACTILE_KEYS = ("observation.images.tactile_left", "observation.images.tactile_right")
-# Issue 5's evidence: the same demos with and without the finger pads' force maps.
+# Issue 5's evidence: the same demos with and without the finger pads' force maps, trained with the objective
+# `make demo` trains (the best-scoring one on Kitchen, and one backward pass per step, which image training on
+# a CPU needs).
+DEMO_OBJECTIVE = MEAN_OVER_J
 TOUCH_METHODS = {
-    "vision_tactile": Method((), nfe_variants(1), "front camera + both tactile pads + state, msci defaults"),
-    "vision_only": Method((f"--policy.excluded_observation_features=[{','.join(TACTILE_KEYS)}]",), nfe_variants(1),
-                          "front camera + state: the tactile images are excluded"),
+    "vision_tactile": Method(DEMO_OBJECTIVE, nfe_variants(1),
+                             "front camera + both tactile pads + state; AGA off, L_MC averaged over j, 1/8 of the batch"),
+    "vision_only": Method((*DEMO_OBJECTIVE, f"--policy.excluded_observation_features=[{','.join(TACTILE_KEYS)}]"),
+                          nfe_variants(1), "front camera + state (the tactile images are excluded); same objective"),
 }
 # The objective `make demo` trains (and the smaller share that scored best) beside the baselines it must
 # beat; the same names as in the other suites, so their finished runs are reused.
@@ -375,6 +379,9 @@ def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, lat
                  / statistics.fmean(trained[("flow_matching", s)]["update_s"] for s in seeds))
         checks.append(("met" if ratio <= 2.5 else "**missed**",
                        f"an AGA training step <= 2.5x a plain flow-matching step: {ratio:.2f}x"))
+    if {"vision_tactile", "vision_only"} <= set(methods):
+        checks.append(compare("touch helps: vision + tactile >= vision only", scores("vision_tactile", "1 NFE"),
+                              scores("vision_only", "1 NFE"), 0.0))
     if not checks:
         return []
     return ["## Targets", "", *[f"- {verdict}: {text}" for verdict, text in checks], ""]
@@ -416,6 +423,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument("--eval-batch-size", type=int, default=10)
     parser.add_argument("--latency-chunks", type=int, default=100)
+    parser.add_argument("--train-arg", action="append", default=[], metavar="ARG",
+                        help="an extra lerobot-train argument for every method, e.g. --train-arg=--policy.n_obs_steps=1"
+                             " (repeat it for several; they come last, so they override a method's own)")
     parser.add_argument("--jobs", type=int, default=2, help="trainings / evaluations run at once, 1 thread each")
     parser.add_argument("--work-dir", type=Path, default=None, help="default outputs/side_by_side/<task>")
     parser.add_argument("--fresh", action="store_true", help="delete the work dir's runs first")
@@ -428,7 +438,7 @@ def main(argv: list[str] | None = None) -> int:
 
     methods = SUITES[args.suite]
     budget = Budget(args.steps, args.batch_size, args.eval_episodes, args.eval_batch_size, args.demo_episodes,
-                    args.latency_chunks, args.lr, args.warmup)
+                    args.latency_chunks, args.lr, args.warmup, extra_train_args=tuple(args.train_arg))
     if args.smoke:
         # Two methods (msci and diffusion for the main suite), their first variant, one seed, 2 steps,
         # one 20-step episode.
@@ -436,7 +446,7 @@ def main(argv: list[str] | None = None) -> int:
         methods = {k: Method(methods[k].train_args, methods[k].variants[:1], methods[k].description,
                              methods[k].family) for k in names}
         args.seeds = [0]
-        budget = SMOKE_BUDGET
+        budget = replace(SMOKE_BUDGET, extra_train_args=(*SMOKE_BUDGET.extra_train_args, *args.train_arg))
     if args.methods:
         unknown = sorted(set(args.methods) - set(methods))
         if unknown:
@@ -515,7 +525,8 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
                        "Trained by an earlier invocation and reused with `--reuse-changed`; their numbers are of "
                        "the settings they ran with:", "", *changed_runs, ""] if changed_runs else []
     lines = header_lines(f"Side by side on {args.task} ({args.suite})", args.smoke, command, [
-        f"budget: {budget.steps} training steps at batch {budget.batch_size} (lr {budget.lr}, warm-up {budget.warmup}),"
+        f"budget: {budget.steps} training steps at batch {budget.batch_size} (lr {budget.lr}, warm-up {budget.warmup})"
+        + (f", extra training arguments `{' '.join(budget.extra_train_args)}`" if budget.extra_train_args else "") + ","
         f" seeds {seeds}, {budget.eval_episodes} evaluation episodes of {episode_length(args.task, budget)} steps per"
         " seed and"
         f" variant, {budget.latency_chunks} timed chunks per variant; trainings and evaluations {args.jobs} at a"

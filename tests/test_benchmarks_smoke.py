@@ -105,17 +105,21 @@ def test_side_by_side_smoke_trains_evaluates_and_tables_msci_and_diffusion(tmp_p
 
 def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_images(tmp_path):
     """The vision+tactile evidence run at smoke size: lerobot-train on recorded msci_tactile_place demos
-    with the tactile pads and with them excluded, then lerobot-eval on the env type."""
+    with the tactile pads and with them excluded, then lerobot-eval on the env type. With one observation
+    step, through --train-arg, as the CPU-sized touch benchmark trains."""
     import side_by_side
 
     out = tmp_path / "touch.md"
     argv = ["--smoke", "--task", "tactile_place", "--suite", "touch", "--work-dir", str(tmp_path / "work"),
-            "--out", str(out)]
+            "--out", str(out), "--train-arg=--policy.n_obs_steps=1"]
     assert side_by_side.main(argv) == 0
     text = out.read_text()
     assert "| vision_tactile | 1 NFE |" in text and "| vision_only | 1 NFE |" in text
+    assert "--policy.drop_n_last_frames=3 --policy.n_obs_steps=1`" in text  # the smoke budget's, then ours
+    assert "touch helps: vision + tactile >= vision only" in text
     configs = {name: json.loads((tmp_path / "work" / "train" / name / "seed0" / "checkpoints" / "last"
                                  / "pretrained_model" / "config.json").read_text()) for name in ("vision_tactile", "vision_only")}
+    assert [configs[name]["n_obs_steps"] for name in configs] == [1, 1]
     tactile = set(side_by_side.TACTILE_KEYS)
     assert tactile <= set(configs["vision_tactile"]["input_features"])
     assert not tactile & set(configs["vision_only"]["input_features"])
