@@ -81,3 +81,23 @@ def line_chart(series: Mapping[str, tuple[Sequence[float], Sequence[float], Sequ
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def grouped_bar_chart(groups: Mapping[str, Mapping[str, float]], ylabel: str, title: str, path: Path) -> None:
+    """Shares in [0, 1]: one group of bars per key of ``groups``, one bar per inner key (the same in every group)."""
+    plt = _pyplot()
+    names = list(groups)
+    bars = list(next(iter(groups.values())))
+    width = 0.8 / len(bars)
+    fig, ax = plt.subplots(figsize=(max(6, 1.5 * len(names)), 4))
+    for j, bar in enumerate(bars):
+        ax.bar([i + (j - (len(bars) - 1) / 2) * width for i in range(len(names))], [groups[n][bar] for n in names],
+               width, label=bar)
+    ax.set_xticks(range(len(names)), names)
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(0, 1.05)
+    ax.set_title(title)
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -7,6 +7,7 @@ One runner; every method is a configuration (the `lerobot-train` arguments it ad
     python benchmarks/side_by_side.py --task kitchen --suite main --seeds 0 1 2 --steps 4000 --eval-episodes 50
     python benchmarks/side_by_side.py --task kitchen --suite ablations --seeds 0 1 2
     python benchmarks/side_by_side.py --task tactile_place --suite touch --seeds 0 1 2   # does touch help?
+    python benchmarks/side_by_side.py --task tactile_place --suite touch --device cuda --jobs 6 --num-workers 2
     python benchmarks/side_by_side.py --smoke        # a minute; what the test suite runs (2 methods, 2 steps)
 
 For each task it records the scripted expert's demos (`msci-record-demos`), then for each method and
@@ -218,6 +219,8 @@ class Budget:
     warmup: int
     episode_length: int | None = None  # None: the task's own
     extra_train_args: tuple[str, ...] = field(default_factory=tuple)
+    device: str = "cpu"  # where lerobot-train and lerobot-eval run; latency is always timed on the CPU
+    num_workers: int = 0  # lerobot-train's data-loader processes per training
 
 
 # Two steps on 4 samples, one 20-step episode, 8-step chunks: the runner end to end, in about a minute.
@@ -275,10 +278,10 @@ def train(name: str, method: Method, seed: int, task: str, demos: Path, work: Pa
     size = DIFFUSION_SIZE if method.family == "diffusion" else MSCI_SIZE
     schedule = [f"--policy.consistency_schedule_steps={budget.steps}"] if method.family == "msci" else []
     cmd = [str(BIN / "lerobot-train"), f"--dataset.repo_id=local/{task}_bench", f"--dataset.root={demos}",
-           *size, *method.train_args, *schedule, "--policy.push_to_hub=false", "--policy.device=cpu",
+           *size, *method.train_args, *schedule, "--policy.push_to_hub=false", f"--policy.device={budget.device}",
            f"--policy.optimizer_lr={budget.lr}", f"--policy.scheduler_warmup_steps={budget.warmup}",
            f"--steps={budget.steps}", f"--batch_size={budget.batch_size}", f"--save_freq={budget.steps}",
-           f"--log_freq={max(1, min(100, budget.steps // 2))}", "--num_workers=0", "--wandb.enable=false",
+           f"--log_freq={max(1, min(100, budget.steps // 2))}", f"--num_workers={budget.num_workers}", "--wandb.enable=false",
            f"--seed={seed}", f"--output_dir={run_dir}", *budget.extra_train_args]
     done = run_dir / "train_result.json"
     if done.is_file():
@@ -300,8 +303,8 @@ def train(name: str, method: Method, seed: int, task: str, demos: Path, work: Pa
     return {**result, "differences": []}
 
 
-# Policy settings that lerobot-train fills from the dataset, not from the command.
-FILLED_FROM_DATASET = {"input_features", "output_features"}
+# Policy settings that lerobot-train fills from the dataset, not from the command, and where it ran.
+NOT_COMPARED = {"input_features", "output_features", "device"}
 
 
 def run_differences(cmd: list[str], run_dir: Path) -> list[str]:
@@ -317,7 +320,7 @@ def run_differences(cmd: list[str], run_dir: Path) -> list[str]:
     expected = draccus.encode(draccus.parse(policy_class, args=policy_args))
     differences = [f"policy.{key} is {saved['policy'][key]!r} in the run, {value!r} now"
                    for key, value in expected.items()
-                   if key not in FILLED_FROM_DATASET and key in saved["policy"] and saved["policy"][key] != value]
+                   if key not in NOT_COMPARED and key in saved["policy"] and saved["policy"][key] != value]
     for key, saved_value in (("steps", saved["steps"]), ("batch_size", saved["batch_size"]), ("seed", saved["seed"]),
                              ("dataset.root", saved["dataset"]["root"])):
         if str(saved_value) != args[key]:
@@ -336,7 +339,7 @@ def evaluate(name: str, variant: EvalVariant, seed: int, task: str, work: Path, 
     cmd = [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint_dir(work / 'train' / name / f'seed{seed}')}",
            *variant.args, *TASKS[task].env_args, f"--env.episode_length={episode_length(task, budget)}",
            f"--eval.n_episodes={budget.eval_episodes}", f"--eval.batch_size={budget.eval_batch_size}",
-           "--policy.device=cpu", f"--seed={100_000 + seed}", f"--output_dir={out_dir}"]
+           f"--policy.device={budget.device}", f"--seed={100_000 + seed}", f"--output_dir={out_dir}"]
     seconds, _ = run_logged(cmd, out_dir.parent / f"seed{seed}.eval.log", threads)
     eval_info = json.loads((out_dir / "eval_info.json").read_text())
     result = {"eval_s": seconds, "n_episodes": eval_info["overall"]["n_episodes"], **task_metrics(task, eval_info),
@@ -427,6 +430,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="an extra lerobot-train argument for every method, e.g. --train-arg=--policy.n_obs_steps=1"
                              " (repeat it for several; they come last, so they override a method's own)")
     parser.add_argument("--jobs", type=int, default=2, help="trainings / evaluations run at once, 1 thread each")
+    parser.add_argument("--device", default="cpu", help="where lerobot-train and lerobot-eval run (cpu, cuda); "
+                        "select_action latency is timed on the CPU either way")
+    parser.add_argument("--num-workers", type=int, default=0, help="lerobot-train's data-loader processes per training")
     parser.add_argument("--work-dir", type=Path, default=None, help="default outputs/side_by_side/<task>")
     parser.add_argument("--fresh", action="store_true", help="delete the work dir's runs first")
     parser.add_argument("--reuse-changed", action="store_true",
@@ -438,7 +444,8 @@ def main(argv: list[str] | None = None) -> int:
 
     methods = SUITES[args.suite]
     budget = Budget(args.steps, args.batch_size, args.eval_episodes, args.eval_batch_size, args.demo_episodes,
-                    args.latency_chunks, args.lr, args.warmup, extra_train_args=tuple(args.train_arg))
+                    args.latency_chunks, args.lr, args.warmup, extra_train_args=tuple(args.train_arg),
+                    device=args.device, num_workers=args.num_workers)
     if args.smoke:
         # Two methods (msci and diffusion for the main suite), their first variant, one seed, 2 steps,
         # one 20-step episode.
@@ -446,7 +453,8 @@ def main(argv: list[str] | None = None) -> int:
         methods = {k: Method(methods[k].train_args, methods[k].variants[:1], methods[k].description,
                              methods[k].family) for k in names}
         args.seeds = [0]
-        budget = replace(SMOKE_BUDGET, extra_train_args=(*SMOKE_BUDGET.extra_train_args, *args.train_arg))
+        budget = replace(SMOKE_BUDGET, extra_train_args=(*SMOKE_BUDGET.extra_train_args, *args.train_arg),
+                         device=args.device, num_workers=args.num_workers)
     if args.methods:
         unknown = sorted(set(args.methods) - set(methods))
         if unknown:
@@ -530,7 +538,7 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
         f" seeds {seeds}, {budget.eval_episodes} evaluation episodes of {episode_length(args.task, budget)} steps per"
         " seed and"
         f" variant, {budget.latency_chunks} timed chunks per variant; trainings and evaluations {args.jobs} at a"
-        " time with 1 thread each",
+        f" time with 1 thread each, on {budget.device} ({budget.num_workers} data-loader workers per training)",
         f"demos: `msci-record-demos {' '.join(task.record_args)} --episodes {budget.demo_episodes}` (successes kept)",
         f"wall time of this invocation: {elapsed / 60:.1f} min; finished runs of earlier invocations in the work dir"
         f" are reused. Recorded process time: training {sum(r['train_s'] for r in trained.values()) / 60:.0f} min,"

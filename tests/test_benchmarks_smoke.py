@@ -124,3 +124,45 @@ def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_imag
     assert tactile <= set(configs["vision_tactile"]["input_features"])
     assert not tactile & set(configs["vision_only"]["input_features"])
     assert "observation.images.front" in configs["vision_only"]["input_features"]
+
+    import tactile_place_stages
+
+    stages_out = tmp_path / "stages.md"
+    assert tactile_place_stages.main(["--work-dir", str(tmp_path / "work"), "--smoke", "--out", str(stages_out)]) == 0
+    assert "| vision_tactile | 1 |" in stages_out.read_text() and "| vision_only | 1 |" in stages_out.read_text()
+    episodes = json.loads(stages_out.with_suffix(".json").read_text())["episodes"]
+    assert {len(by_seed["0"]) for by_seed in episodes.values()} == {1}
+    assert stages_out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("senses_in_hand_offset", [True, False])
+def test_tactile_place_stages_of_expert_episodes(senses_in_hand_offset):
+    """On seed 1 the expert succeeds; placing as if the box were centred in the grasp it lifts the box and
+    puts it down 11 mm off: the stage counter must tell the two apart. Doing nothing reaches no stage."""
+    import numpy as np
+    from tactile_place_stages import STAGES, EpisodeStages
+
+    from lerobot_policy_msci.envs.tactile_place import HOME, MsciTactilePlaceEnv
+    from lerobot_policy_msci.envs.tactile_place_expert import TactilePlaceExpert
+
+    env = MsciTactilePlaceEnv()
+    env.reset(seed=1)
+    expert = TactilePlaceExpert(np.random.default_rng(1), senses_in_hand_offset=senses_in_hand_offset)
+    stages = EpisodeStages()
+    for _ in range(200):
+        terminated = env.step(expert.act(env))[2]
+        stages.update(env, terminated)
+        if terminated:
+            break
+    got = stages.as_dict()
+    assert got["grasped"] and got["lifted"]
+    if senses_in_hand_offset:
+        assert got["within_10mm"] and got["within_5mm"] and got["success"] and got["final_error_mm"] < 1
+    else:
+        assert not (got["within_5mm"] or got["success"]) and got["final_error_mm"] > 10
+    env.reset(seed=1)
+    idle = EpisodeStages()
+    for _ in range(20):
+        idle.update(env, env.step(HOME)[2])
+    assert not any(idle.as_dict()[stage] for stage in STAGES)
+    env.close()

@@ -1,0 +1,173 @@
+"""How far learned tactile-place policies get: for every checkpoint of a side-by-side work dir (each method
+and seed of the touch suite), roll out msci_tactile_place episodes and count the stages each reached:
+both pads on the box, the box held 2 cm above the table, the box resting within 10 mm and within 5 mm (the success
+tolerance) of a target's centre, and success; plus the final placement error of the episodes that lifted
+the box. `lerobot-eval` reports success alone, which cannot tell "never grasps the box" from "puts it
+down a few mm off", and only the second is what touch can fix.
+
+    python benchmarks/tactile_place_stages.py --work-dir outputs/side_by_side/tactile_place --episodes 20
+    python benchmarks/tactile_place_stages.py --work-dir <smoke work dir> --smoke    # 1 short episode each
+
+The rollout is `lerobot-eval`'s: `preprocess_observation`, the checkpoint's pre- and post-processors and
+`select_action`, every episode of a batch in lockstep, on the CPU. Writes
+`benchmarks/results/tactile_place_stages.md`, the raw per-episode numbers as JSON and a PNG of the stage
+rates per method.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import statistics
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+from lerobot.envs.utils import preprocess_observation
+from lerobot.policies.factory import make_pre_post_processors
+from tqdm import tqdm
+
+from lerobot_policy_msci import MsciPolicy
+from lerobot_policy_msci.envs.tactile_place import MsciTactilePlaceEnv
+
+sys.path.insert(0, str(Path(__file__).parent))
+from report import grouped_bar_chart, header_lines, write_results  # noqa: E402
+
+RESULTS = Path(__file__).parent / "results"
+LIFT_M = 0.02
+NEAR_M = 0.010
+STAGES = ("grasped", "lifted", "within_10mm", "within_5mm", "success")
+
+
+class EpisodeStages:
+    """The stages one episode has reached so far, updated after each env step, and the box's distance to
+    the nearest target where the episode ended (max over x and y, as the success test measures it)."""
+
+    def __init__(self):
+        self.reached = dict.fromkeys(STAGES, False)
+        self.final_error_m = float("nan")
+        self.done = False
+
+    def update(self, env: MsciTactilePlaceEnv, terminated: bool) -> None:
+        if self.done:
+            return
+        position, _ = env.box_pose()
+        touching = [bool(env.tactile(name)[0].sum() > 1e-3) for name in ("tactile_left", "tactile_right")]
+        bottom = position[2] - env.box_half_size[2]
+        reached = self.reached
+        reached["grasped"] |= all(touching)
+        # Held between the pads: a wild action can fling the box without grasping it.
+        reached["lifted"] |= all(touching) and bool(bottom >= LIFT_M)
+        error = self.final_error_m = float(np.abs(env.targets - position[:2]).max(axis=1).min())
+        put_down = reached["lifted"] and not any(touching) and abs(bottom) < 0.003
+        reached["within_10mm"] |= bool(put_down and error <= NEAR_M)
+        reached["within_5mm"] |= bool(put_down and error <= env.success_tolerance)
+        reached["success"] |= bool(terminated)
+        self.done = bool(terminated)
+
+    def as_dict(self) -> dict:
+        return {**self.reached, "final_error_mm": 1000 * self.final_error_m}
+
+
+def rollout(checkpoint: Path, seeds: list[int], episode_length: int) -> list[dict]:
+    """One batch of episodes, one per env seed, in lockstep; each episode's ``EpisodeStages``."""
+    policy = MsciPolicy.from_pretrained(checkpoint).eval()
+    preprocessor, postprocessor = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
+    envs = [MsciTactilePlaceEnv() for _ in seeds]
+    observations = [env.reset(seed=seed)[0] for env, seed in zip(envs, seeds, strict=True)]
+    policy.reset()
+    stages = [EpisodeStages() for _ in envs]
+    for _ in range(episode_length):
+        batch = preprocess_observation({
+            "agent_pos": np.stack([o["agent_pos"] for o in observations]),
+            "pixels": {k: np.stack([o["pixels"][k] for o in observations]) for k in observations[0]["pixels"]},
+        })
+        batch["task"] = [env.task_description for env in envs]
+        with torch.inference_mode():
+            actions = postprocessor(policy.select_action(preprocessor(batch))).numpy()
+        for i, env in enumerate(envs):
+            observations[i], _, terminated, _, _ = env.step(actions[i])
+            stages[i].update(env, terminated)
+        if all(s.done for s in stages):
+            break
+    for env in envs:
+        env.close()
+    return [{"seed": seed, **s.as_dict()} for seed, s in zip(seeds, stages, strict=True)]
+
+
+def checkpoints(work: Path) -> dict[str, dict[int, Path]]:
+    """method -> training seed -> its last checkpoint, for every finished run in a side-by-side work dir."""
+    found: dict[str, dict[int, Path]] = {}
+    for done in sorted((work / "train").glob("*/seed*/train_result.json")):
+        run = done.parent
+        found.setdefault(run.parent.name, {})[int(run.name.removeprefix("seed"))] = \
+            run / "checkpoints" / "last" / "pretrained_model"
+    if not found:
+        raise SystemExit(f"--work-dir {work}: no finished runs (train/<method>/seed<N>/train_result.json)")
+    return found
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--work-dir", type=Path, required=True, help="a side_by_side.py work dir of tactile_place")
+    parser.add_argument("--episodes", type=int, default=20, help="per checkpoint")
+    parser.add_argument("--batch-size", type=int, default=10, help="episodes run in lockstep")
+    parser.add_argument("--episode-length", type=int, default=200)
+    parser.add_argument("--first-seed", type=int, default=200_000, help="env seed of the first episode")
+    parser.add_argument("--smoke", action="store_true", help="one 20-step episode per checkpoint")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args(argv)
+    if args.smoke:
+        args.episodes, args.batch_size, args.episode_length = 1, 1, 20
+    torch.set_num_threads(1)
+    runs = checkpoints(args.work_dir)
+    seeds = list(range(args.first_seed, args.first_seed + args.episodes))
+    batches = [seeds[i:i + args.batch_size] for i in range(0, len(seeds), args.batch_size)]
+    raw: dict[str, dict[int, list[dict]]] = {}
+    with tqdm(total=sum(map(len, runs.values())) * len(batches), desc="rollout batches") as bar:
+        for method, by_seed in runs.items():
+            for train_seed, checkpoint in by_seed.items():
+                episodes = []
+                for batch in batches:
+                    episodes += rollout(checkpoint, batch, args.episode_length)
+                    bar.update()
+                raw.setdefault(method, {})[train_seed] = episodes
+
+    def rate(episodes: list[dict], stage: str) -> float:
+        return sum(e[stage] for e in episodes) / len(episodes)
+
+    rows, plotted = [], {}
+    for method, by_seed in raw.items():
+        per_seed = {stage: [rate(eps, stage) for eps in by_seed.values()] for stage in STAGES}
+        plotted[method] = {stage: statistics.fmean(values) for stage, values in per_seed.items()}
+        lifted_errors = [e["final_error_mm"] for eps in by_seed.values() for e in eps if e["lifted"]]
+        median_error = f"{statistics.median(lifted_errors):.1f}" if lifted_errors else "n/a (none lifted)"
+        cells = [" ".join(f"{v:.2f}" for v in per_seed[stage]) for stage in STAGES]
+        rows.append(f"| {method} | {len(by_seed)} | " + " | ".join(cells) + f" | {median_error} |")
+    out = args.out or RESULTS / ("tactile_place_stages" + ("_smoke" if args.smoke else "") + ".md")
+    command = "python benchmarks/tactile_place_stages.py " + shlex.join(argv if argv is not None else sys.argv[1:])
+    lines = header_lines("Tactile place: the stages learned policies reach", args.smoke, command, [
+        f"checkpoints: every finished run in `{args.work_dir}` (its side-by-side results file gives their training)",
+        f"{args.episodes} episodes of at most {args.episode_length} steps per checkpoint, env seeds "
+        f"{seeds[0]}..{seeds[-1]}, {args.batch_size} in lockstep, 1 torch thread",
+    ]) + [
+        "Rate of episodes that reached each stage, one value per training seed (in seed order). Lifted: the box",
+        f"held between both pads with its bottom {LIFT_M * 100:.0f} cm above the table. Within 10 / 5 mm: after lifting, the box rested released",
+        "with its centre that close to a target's (max over x and y). The last column is the median final",
+        "error over all seeds' episodes that lifted the box.",
+        "",
+        "| method | seeds | " + " | ".join(STAGES) + " | final error when lifted, median (mm) |",
+        "|---|---|" + "---|" * (len(STAGES) + 1),
+        *rows,
+        "",
+        f"Plot: `{out.with_suffix('').name}.png` (mean over the seeds).",
+    ]
+    write_results(out, lines, {"command": command, "episodes": raw})
+    grouped_bar_chart(plotted, "share of episodes", "tactile place: stages reached (mean over training seeds)",
+                      out.with_suffix(".png"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
