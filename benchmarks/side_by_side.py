@@ -155,8 +155,8 @@ TACTILE_KEYS = ("observation.images.tactile_left", "observation.images.tactile_r
 # a CPU needs).
 DEMO_OBJECTIVE = MEAN_OVER_J
 TOUCH_METHODS = {
-    "vision_tactile": Method(DEMO_OBJECTIVE, nfe_variants(1),
-                             "front camera + both tactile pads + state; AGA off, L_MC averaged over j, 1/8 of the batch"),
+    "vision_tactile": Method(DEMO_OBJECTIVE, nfe_variants(1), "front camera + both tactile pads + state; AGA off, "
+                             "L_MC averaged over j, 1/8 of the batch"),
     "vision_only": Method((*DEMO_OBJECTIVE, f"--policy.excluded_observation_features=[{','.join(TACTILE_KEYS)}]"),
                           nfe_variants(1), "front camera + state (the tactile images are excluded); same objective"),
 }
@@ -281,8 +281,8 @@ def train(name: str, method: Method, seed: int, task: str, demos: Path, work: Pa
            *size, *method.train_args, *schedule, "--policy.push_to_hub=false", f"--policy.device={budget.device}",
            f"--policy.optimizer_lr={budget.lr}", f"--policy.scheduler_warmup_steps={budget.warmup}",
            f"--steps={budget.steps}", f"--batch_size={budget.batch_size}", f"--save_freq={budget.steps}",
-           f"--log_freq={max(1, min(100, budget.steps // 2))}", f"--num_workers={budget.num_workers}", "--wandb.enable=false",
-           f"--seed={seed}", f"--output_dir={run_dir}", *budget.extra_train_args]
+           f"--log_freq={max(1, min(100, budget.steps // 2))}", f"--num_workers={budget.num_workers}",
+           "--wandb.enable=false", f"--seed={seed}", f"--output_dir={run_dir}", *budget.extra_train_args]
     done = run_dir / "train_result.json"
     if done.is_file():
         differences = run_differences(cmd, run_dir)

@@ -9,7 +9,8 @@ down a few mm off", and only the second is what touch can fix.
     python benchmarks/tactile_place_stages.py --work-dir <smoke work dir> --smoke    # 1 short episode each
 
 The rollout is `lerobot-eval`'s: `preprocess_observation`, the checkpoint's pre- and post-processors and
-`select_action`, every episode of a batch in lockstep, on the CPU. Writes
+`select_action`, every episode of a batch in lockstep, on the CPU. Each checkpoint's episodes are kept in its
+run's dir, so a rerun (after more runs finished) rolls out only the new checkpoints. Writes
 `benchmarks/results/tactile_place_stages.md`, the raw per-episode numbers as JSON and a PNG of the stage
 rates per method.
 """
@@ -17,6 +18,7 @@ rates per method.
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import statistics
 import sys
@@ -128,10 +130,19 @@ def main(argv: list[str] | None = None) -> int:
     with tqdm(total=sum(map(len, runs.values())) * len(batches), desc="rollout batches") as bar:
         for method, by_seed in runs.items():
             for train_seed, checkpoint in by_seed.items():
-                episodes = []
-                for batch in batches:
-                    episodes += rollout(checkpoint, batch, args.episode_length)
-                    bar.update()
+                # Kept in the run's dir (deleted with it when the runner retrains), so a rerun only rolls out
+                # the checkpoints that are new.
+                done = checkpoint.parents[2] / (f"stages_{args.episodes}x{args.episode_length}_from{seeds[0]}"
+                                                f"_batch{args.batch_size}.json")
+                if done.is_file():
+                    episodes = json.loads(done.read_text())
+                    bar.update(len(batches))
+                else:
+                    episodes = []
+                    for batch in batches:
+                        episodes += rollout(checkpoint, batch, args.episode_length)
+                        bar.update()
+                    done.write_text(json.dumps(episodes))
                 raw.setdefault(method, {})[train_seed] = episodes
 
     def rate(episodes: list[dict], stage: str) -> float:
@@ -152,10 +163,10 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.episodes} episodes of at most {args.episode_length} steps per checkpoint, env seeds "
         f"{seeds[0]}..{seeds[-1]}, {args.batch_size} in lockstep, 1 torch thread",
     ]) + [
-        "Rate of episodes that reached each stage, one value per training seed (in seed order). Lifted: the box",
-        f"held between both pads with its bottom {LIFT_M * 100:.0f} cm above the table. Within 10 / 5 mm: after lifting, the box rested released",
-        "with its centre that close to a target's (max over x and y). The last column is the median final",
-        "error over all seeds' episodes that lifted the box.",
+        "Rate of episodes that reached each stage, one value per training seed (in seed order). Lifted: the",
+        f"box held between both pads with its bottom {LIFT_M * 100:.0f} cm above the table. Within 10 / 5 mm: after",
+        "lifting, the box rested released with its centre that close to a target's (max over x and y). The last",
+        "column is the median final error over all seeds' episodes that lifted the box.",
         "",
         "| method | seeds | " + " | ".join(STAGES) + " | final error when lifted, median (mm) |",
         "|---|---|" + "---|" * (len(STAGES) + 1),
