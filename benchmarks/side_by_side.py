@@ -6,6 +6,7 @@ One runner; every method is a configuration (the `lerobot-train` arguments it ad
 
     python benchmarks/side_by_side.py --task kitchen --suite main --seeds 0 1 2 --steps 4000 --eval-episodes 50
     python benchmarks/side_by_side.py --task kitchen --suite ablations --seeds 0 1 2
+    python benchmarks/side_by_side.py --task kitchen_one_subtask --suite baselines --seeds 0 1 2   # make demo's task
     python benchmarks/side_by_side.py --task tactile_place --suite touch --seeds 0 1 2   # does touch help?
     python benchmarks/side_by_side.py --task tactile_place --suite touch --device cuda --jobs 6 --num-workers 2
     python benchmarks/side_by_side.py --smoke        # a minute; what the test suite runs (2 methods, 2 steps)
@@ -40,6 +41,8 @@ import draccus
 import torch
 from lerobot.configs.policies import PreTrainedConfig
 from tqdm import tqdm
+
+from lerobot_policy_msci.envs.kitchen import SUBTASKS, kitchen_metrics_from_eval_info
 
 sys.path.insert(0, str(Path(__file__).parent))
 from inference_latency import checkpoint_latency, percentile  # noqa: E402
@@ -178,11 +181,18 @@ class Task:
     episode_length: int
 
 
+# Sync envs: 2 cores gain nothing from 10 worker processes. Small renders: lerobot-eval always renders 10
+# episodes to video, in software GL here.
+KITCHEN_ENV_ARGS = ("--env.type=msci_kitchen", "--env.render_width=96", "--env.render_height=96",
+                    "--eval.use_async_envs=false")
+# The Kitchen tasks and the subtasks an episode needs (the metrics are p1..p<that>).
+KITCHEN_SUBTASKS = {"kitchen": len(SUBTASKS), "kitchen_one_subtask": 1}
 TASKS = {
-    # Sync envs: 2 cores gain nothing from 10 worker processes. Small renders: lerobot-eval always
-    # renders 10 episodes to video, in software GL here.
-    "kitchen": Task(("--task", "kitchen"), ("--env.type=msci_kitchen", "--env.render_width=96",
-                                            "--env.render_height=96", "--eval.use_async_envs=false"), "p4", 450),
+    "kitchen": Task(("--task", "kitchen"), KITCHEN_ENV_ARGS, "p4", 450),
+    # Any one of the four subtasks, the expert's random pick: `make demo`'s task. At the CPU budgets measured
+    # the four-subtask chain leaves every method at p2 near 0, so only its p1 tells them apart.
+    "kitchen_one_subtask": Task(("--task", "kitchen", "--num-subtasks", "1"),
+                                (*KITCHEN_ENV_ARGS, "--env.num_subtasks=1"), "p1", 200),
     "pusht": Task(("--task", "pusht", "--obs-type", "environment_state_agent_pos"),
                   ("--env.type=pusht", "--env.obs_type=environment_state_agent_pos", "--eval.use_async_envs=false"),
                   "success", 300),
@@ -193,10 +203,8 @@ TASKS = {
 
 def task_metrics(task: str, eval_info: dict) -> dict[str, float]:
     """The task's metrics from a `lerobot-eval` eval_info.json."""
-    if task == "kitchen":
-        from lerobot_policy_msci.envs.kitchen import kitchen_metrics_from_eval_info
-
-        return kitchen_metrics_from_eval_info(eval_info)
+    if task in KITCHEN_SUBTASKS:
+        return kitchen_metrics_from_eval_info(eval_info, KITCHEN_SUBTASKS[task])
     episodes = [entry["metrics"] for entry in eval_info["per_task"]]
     successes = [bool(s) for m in episodes for s in m["successes"]]
     metrics = {"success": sum(successes) / len(successes)}

@@ -166,3 +166,17 @@ def test_tactile_place_stages_of_expert_episodes(senses_in_hand_offset):
         idle.update(env, env.step(HOME)[2])
     assert not any(idle.as_dict()[stage] for stage in STAGES)
     env.close()
+
+
+def test_side_by_side_kitchen_tasks_score_the_subtasks_their_episodes_need():
+    """The one-subtask Kitchen task records and evaluates with one subtask per episode and reports p1 only;
+    the four-subtask task reports p1..p4 from the same per-episode counts of completed subtasks."""
+    import side_by_side
+
+    one = side_by_side.TASKS["kitchen_one_subtask"]
+    assert ("--num-subtasks", "1") == one.record_args[-2:] and "--env.num_subtasks=1" in one.env_args
+    eval_info = {"per_task": [{"metrics": {"sum_rewards": [1.0, 0.0, 1.0, 1.0]}}]}
+    assert side_by_side.task_metrics("kitchen_one_subtask", eval_info) == {"p1": 0.75}
+    assert side_by_side.task_metrics("kitchen", eval_info) == {"p1": 0.75, "p2": 0.0, "p3": 0.0, "p4": 0.0}
+    with pytest.raises(ValueError, match="num_subtasks"):
+        side_by_side.task_metrics("kitchen_one_subtask", {"per_task": [{"metrics": {"sum_rewards": [2.0]}}]})
