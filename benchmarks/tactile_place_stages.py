@@ -31,12 +31,15 @@ from lerobot.policies.factory import make_pre_post_processors
 from tqdm import tqdm
 
 from lerobot_policy_msci import MsciPolicy
+from lerobot_policy_msci.envs.configs import MsciTactilePlaceEnvConfig
 from lerobot_policy_msci.envs.tactile_place import MsciTactilePlaceEnv
 
 sys.path.insert(0, str(Path(__file__).parent))
 from report import grouped_bar_chart, header_lines, write_results  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
+# The observation features the env type gives a policy.
+TACTILE_PLACE_FEATURES = frozenset(MsciTactilePlaceEnvConfig().features_map.values()) - {"action"}
 LIFT_M = 0.02
 NEAR_M = 0.010
 STAGES = ("grasped", "lifted", "within_10mm", "within_5mm", "success")
@@ -75,6 +78,10 @@ class EpisodeStages:
 def rollout(checkpoint: Path, seeds: list[int], episode_length: int) -> list[dict]:
     """One batch of episodes, one per env seed, in lockstep; each episode's ``EpisodeStages``."""
     policy = MsciPolicy.from_pretrained(checkpoint).eval()
+    unknown = sorted(set(policy.config.input_features) - TACTILE_PLACE_FEATURES)
+    if unknown:
+        raise SystemExit(f"{checkpoint}: inputs {unknown} are not msci_tactile_place features "
+                         f"{sorted(TACTILE_PLACE_FEATURES)}; is it a tactile_place work dir?")
     preprocessor, postprocessor = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
     envs = [MsciTactilePlaceEnv() for _ in seeds]
     observations = [env.reset(seed=seed)[0] for env, seed in zip(envs, seeds, strict=True)]
@@ -120,6 +127,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--smoke", action="store_true", help="one 20-step episode per checkpoint")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
+    for name in ("episodes", "batch_size", "episode_length"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.smoke:
         args.episodes, args.batch_size, args.episode_length = 1, 1, 20
     torch.set_num_threads(1)
