@@ -55,11 +55,14 @@ BIN = Path(sys.executable).parent
 @dataclass(frozen=True)
 class EvalVariant:
     """One way of running a trained checkpoint: a label, its network evaluations per chunk, and the
-    `lerobot-eval` overrides that select it."""
+    `lerobot-eval` overrides that select it. Variants with the same ``curve`` are one line of the
+    success-vs-NFE plot ("" is the method's own NFE sweep; another name, e.g. a different replanning
+    interval, gets a line of its own)."""
 
     label: str
     nfe: int
     args: tuple[str, ...] = ()
+    curve: str = ""
 
 
 def nfe_variants(*nfes: int) -> tuple[EvalVariant, ...]:
@@ -165,7 +168,13 @@ TOUCH_METHODS = {
 }
 # The objective `make demo` trains (and the smaller share that scored best) beside the baselines it must
 # beat; the same names as in the other suites, so their finished runs are reused.
+# make demo's objective is also run replanning every 4 actions instead of msci's default 8 (the same
+# checkpoint), to settle that default.
+REPLAN_EVERY_4 = EvalVariant("1 NFE replan 4", 1, ("--policy.num_inference_steps=1", "--policy.n_action_steps=4"),
+                             curve="replanning every 4 actions")
 BASELINE_METHODS = {name: CONSISTENCY_METHODS[name] for name in ("msci_no_aga_mean_frac8", "msci_no_aga_mean_frac16")}
+BASELINE_METHODS["msci_no_aga_mean_frac8"] = replace(BASELINE_METHODS["msci_no_aga_mean_frac8"], variants=(
+    *BASELINE_METHODS["msci_no_aga_mean_frac8"].variants, REPLAN_EVERY_4))
 BASELINE_METHODS |= {name: MAIN_METHODS[name] for name in ("flow_matching", "diffusion")}
 SUITES = {"main": MAIN_METHODS, "ablations": ABLATION_METHODS, "consistency": CONSISTENCY_METHODS,
           "touch": TOUCH_METHODS, "baselines": BASELINE_METHODS}
@@ -362,8 +371,13 @@ def episode_length(task: str, budget: Budget) -> int:
 
 def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, latencies: dict, seeds: list[int],
                  metric_names: list[str]) -> list[str]:
-    """The project's targets (issue 4), each reported as met or missed from this run's numbers. Success
-    targets are checked on every metric of the task; one where both sides are 0 everywhere shows nothing."""
+    """The project's targets (issue 4), each reported as met or missed from this run's numbers, for every msci
+    objective in the suite (the methods named msci*: `make demo`'s objective stands in for msci in the
+    baselines suite). Success targets are checked on every metric of the task; one where both sides are 0
+    everywhere shows nothing. The AGA step cost is checked only for methods that train with AGA."""
+    def has(name: str, label: str) -> bool:
+        return name in methods and any(v.label == label for v in methods[name].variants)
+
     def scores(name: str, label: str) -> dict[str, float]:
         return {m: statistics.fmean(evaluated[(name, label, s)][m] for s in seeds) for m in metric_names}
 
@@ -376,21 +390,25 @@ def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, lat
     def median_chunk(name: str, label: str) -> float:
         return statistics.median(latencies[(name, label)]["chunk_ms"])
 
+    def mean_update_s(name: str) -> float:
+        return statistics.fmean(trained[(name, s)]["update_s"] for s in seeds)
+
     checks = []
-    if {"msci", "shortcut"} <= set(methods):
-        checks.append(compare("msci 1 NFE >= Shortcut 1 NFE", scores("msci", "1 NFE"), scores("shortcut", "1 NFE"), 0.0))
-    if {"msci", "diffusion"} <= set(methods):
-        checks.append(compare("msci 1 NFE within 2 points of diffusion DDPM 100", scores("msci", "1 NFE"),
-                              scores("diffusion", "DDPM 100"), 0.02))
-        ratio = median_chunk("diffusion", "DDPM 100") / median_chunk("msci", "1 NFE")
-        checks.append(("met" if ratio >= 30 else "**missed**",
-                       f"msci chunk latency >= 30x lower than diffusion DDPM 100: {ratio:.0f}x"))
-    if {"msci", "flow_matching"} <= set(methods):
-        ratio = (statistics.fmean(trained[("msci", s)]["update_s"] for s in seeds)
-                 / statistics.fmean(trained[("flow_matching", s)]["update_s"] for s in seeds))
-        checks.append(("met" if ratio <= 2.5 else "**missed**",
-                       f"an AGA training step <= 2.5x a plain flow-matching step: {ratio:.2f}x"))
-    if {"vision_tactile", "vision_only"} <= set(methods):
+    for msci in (name for name in methods if name.startswith("msci") and has(name, "1 NFE")):
+        if has("shortcut", "1 NFE"):
+            checks.append(compare(f"{msci} 1 NFE >= Shortcut 1 NFE", scores(msci, "1 NFE"), scores("shortcut", "1 NFE"),
+                                  0.0))
+        if has("diffusion", "DDPM 100"):
+            checks.append(compare(f"{msci} 1 NFE within 2 points of diffusion DDPM 100", scores(msci, "1 NFE"),
+                                  scores("diffusion", "DDPM 100"), 0.02))
+            ratio = median_chunk("diffusion", "DDPM 100") / median_chunk(msci, "1 NFE")
+            checks.append(("met" if ratio >= 30 else "**missed**",
+                           f"{msci} chunk latency >= 30x lower than diffusion DDPM 100: {ratio:.0f}x"))
+        if "flow_matching" in methods and NO_AGA[0] not in methods[msci].train_args:
+            ratio = mean_update_s(msci) / mean_update_s("flow_matching")
+            checks.append(("met" if ratio <= 2.5 else "**missed**",
+                           f"{msci}: an AGA training step <= 2.5x a plain flow-matching step: {ratio:.2f}x"))
+    if has("vision_tactile", "1 NFE") and has("vision_only", "1 NFE"):
         checks.append(compare("touch helps: vision + tactile >= vision only", scores("vision_tactile", "1 NFE"),
                               scores("vision_only", "1 NFE"), 0.0))
     if not checks:
@@ -587,9 +605,11 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
 
     series = {}
     for name, method in methods.items():
-        variants = sorted(method.variants, key=lambda v: v.nfe)
-        means_stds = [mean_std([evaluated[(name, v.label, s)][task.headline] for s in seeds]) for v in variants]
-        series[name] = ([v.nfe for v in variants], [m for m, _ in means_stds], [s for _, s in means_stds])
+        for curve in dict.fromkeys(v.curve for v in method.variants):
+            variants = sorted((v for v in method.variants if v.curve == curve), key=lambda v: v.nfe)
+            means_stds = [mean_std([evaluated[(name, v.label, s)][task.headline] for s in seeds]) for v in variants]
+            series[f"{name} {curve}".strip()] = ([v.nfe for v in variants], [m for m, _ in means_stds],
+                                                  [s for _, s in means_stds])
     line_chart(series, "network evaluations per chunk (NFE)", task.headline, f"{args.task}: {task.headline} vs NFE",
                out.with_name(out.with_suffix("").name + "_success_vs_nfe.png"), log_x=True, ylim=(-0.05, 1.05))
     labels = {f"{n} {v}": latencies[(n, v)] for n, m in methods.items() for v in [x.label for x in m.variants]}

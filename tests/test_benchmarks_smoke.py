@@ -180,3 +180,34 @@ def test_side_by_side_kitchen_tasks_score_the_subtasks_their_episodes_need():
     assert side_by_side.task_metrics("kitchen", eval_info) == {"p1": 0.75, "p2": 0.0, "p3": 0.0, "p4": 0.0}
     with pytest.raises(ValueError, match="num_subtasks"):
         side_by_side.task_metrics("kitchen_one_subtask", {"per_task": [{"metrics": {"sum_rewards": [2.0]}}]})
+
+
+def test_side_by_side_targets_are_checked_for_every_msci_objective_in_the_suite():
+    """Each msci* method is held to the targets against the baselines present; the AGA step cost only where
+    AGA trains; a miss is reported as one."""
+    import side_by_side
+
+    methods = {name: side_by_side.MAIN_METHODS[name] for name in ("msci", "shortcut", "flow_matching", "diffusion")}
+    methods["msci_no_aga_mean_frac8"] = side_by_side.CONSISTENCY_METHODS["msci_no_aga_mean_frac8"]
+    seeds = [0, 1]
+    p1 = {("msci", "1 NFE"): [0.50, 0.40], ("msci_no_aga_mean_frac8", "1 NFE"): [0.30, 0.30],
+          ("shortcut", "1 NFE"): [0.40, 0.40], ("diffusion", "DDPM 100"): [0.45, 0.45]}
+    evaluated = {(name, label, s): {"p1": scores[i]} for (name, label), scores in p1.items() for i, s in enumerate(seeds)}
+    chunk_ms = {"msci": 4.0, "msci_no_aga_mean_frac8": 20.0, "diffusion": 400.0}
+    latencies = {(name, label): {"chunk_ms": [chunk_ms[name]] * 3} for name, label in p1 if name in chunk_ms}
+    update_s = {"msci": 0.6, "msci_no_aga_mean_frac8": 0.3, "shortcut": 0.3, "flow_matching": 0.2, "diffusion": 0.3}
+    trained = {(name, s): {"update_s": update_s[name]} for name in methods for s in seeds}
+
+    lines = side_by_side.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"])
+    targets = [line for line in lines if line.startswith("- ")]
+    assert targets == [
+        "- met: msci 1 NFE >= Shortcut 1 NFE: p1 0.450 vs 0.400",
+        "- met: msci 1 NFE within 2 points of diffusion DDPM 100: p1 0.450 vs 0.450",
+        "- met: msci chunk latency >= 30x lower than diffusion DDPM 100: 100x",
+        "- **missed**: msci: an AGA training step <= 2.5x a plain flow-matching step: 3.00x",
+        "- **missed**: msci_no_aga_mean_frac8 1 NFE >= Shortcut 1 NFE: p1 0.300 vs 0.400",
+        "- **missed**: msci_no_aga_mean_frac8 1 NFE within 2 points of diffusion DDPM 100: p1 0.300 vs 0.450",
+        "- **missed**: msci_no_aga_mean_frac8 chunk latency >= 30x lower than diffusion DDPM 100: 20x",
+    ]
+    assert side_by_side.target_lines({"flow_matching": methods["flow_matching"]}, trained, evaluated, latencies,
+                                     seeds, ["p1"]) == []
