@@ -120,16 +120,12 @@ QUARTER = consistency_share(0.25)
 MEAN_OVER_J = (*NO_AGA, "--policy.consistency_loss_reduction=mean")
 CONSISTENCY_METHODS = {
     "flow_matching": MAIN_METHODS["flow_matching"],
-    # Not "shortcut", "msci", "msci_no_aga": the main suite's methods of those names (at the default share)
-    # would share their runs.
+    # Not "shortcut", "msci", "msci_no_aga": the main suite's methods of those names (at the default share,
+    # 1/8, so they are also this suite's AGA and summed-L_MC runs at 1/8) would share their runs.
     "shortcut_quarter": Method((*MAIN_METHODS["shortcut"].train_args, *QUARTER), nfe_variants(1),
                                MAIN_METHODS["shortcut"].description + ", L_MC on 1/4 of the batch"),
     "msci_quarter": Method(QUARTER, nfe_variants(1),
                            "msci as in the paper (AGA, 4-8-2, L_MC summed), L_MC on 1/4 of the batch"),
-    "msci_frac8": Method(consistency_share(0.125), nfe_variants(1),
-                         "msci as in the paper (AGA, 4-8-2, L_MC summed), L_MC on 1/8 of the batch"),
-    "msci_no_aga_frac8": Method((*NO_AGA, *consistency_share(0.125)), nfe_variants(1),
-                                "AGA off, 4-8-2, L_MC summed over j, on 1/8 of the batch"),
     "msci_keep_scale": Method(("--policy.aga_keep_gradient_scale=true", *QUARTER), nfe_variants(1),
                               "AGA with its update rescaled to the norm of the mean gradient, 1/4"),
     "msci_no_aga_quarter": Method((*NO_AGA, *QUARTER), nfe_variants(1),
