@@ -198,9 +198,11 @@ TASKS = {
     # the four-subtask chain leaves every method at p2 near 0, so only its p1 tells them apart.
     "kitchen_one_subtask": Task(("--task", "kitchen", "--num-subtasks", "1"),
                                 (*KITCHEN_ENV_ARGS, "--env.num_subtasks=1"), "p1", 200),
+    # Plotted by mean max coverage: at the budgets measured no PushT policy succeeds (coverage > 0.95), and
+    # coverage still tells them apart.
     "pusht": Task(("--task", "pusht", "--obs-type", "environment_state_agent_pos"),
                   ("--env.type=pusht", "--env.obs_type=environment_state_agent_pos", "--eval.use_async_envs=false"),
-                  "success", 300),
+                  "max_coverage", 300),
     "tactile_place": Task(("--task", "tactile_place"), ("--env.type=msci_tactile_place", "--eval.use_async_envs=false"),
                           "success", 200),
 }

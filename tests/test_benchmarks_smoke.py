@@ -211,3 +211,15 @@ def test_side_by_side_targets_are_checked_for_every_msci_objective_in_the_suite(
     ]
     assert side_by_side.target_lines({"flow_matching": methods["flow_matching"]}, trained, evaluated, latencies,
                                      seeds, ["p1"]) == []
+
+
+def test_side_by_side_pusht_metrics_and_every_task_plots_one_of_its_metrics():
+    """PushT reports success and mean max coverage (gym-pusht's reward is coverage / 0.95, clipped); each task's
+    plotted metric is one the task reports."""
+    import side_by_side
+
+    eval_info = {"per_task": [{"metrics": {"successes": [True, False], "max_rewards": [1.0, 0.2],
+                                           "sum_rewards": [1.0, 0.0]}}]}
+    assert side_by_side.task_metrics("pusht", eval_info) == pytest.approx({"success": 0.5, "max_coverage": 0.57})
+    for name, task in side_by_side.TASKS.items():
+        assert task.headline in side_by_side.task_metrics(name, eval_info), name
