@@ -14,7 +14,7 @@ One runner; every method is a configuration (the `lerobot-train` arguments it ad
 For each task it records the scripted expert's demos (`msci-record-demos`), then for each method and
 seed runs `lerobot-train`, then `lerobot-eval` once per variant (NFE, sampler) with the checkpoint, and
 times `select_action` on that checkpoint. Finished runs are reused, so an interrupted benchmark picks up
-where it stopped (`--fresh` starts over). A finished run is checked against the invocation first: if its
+where it stopped (`--fresh` starts over); an evaluation is reused only for the same lerobot-eval arguments. A finished run is checked against the invocation first: if its
 data, budget or any policy setting differs, a changed default included, the runner stops and names the
 setting (`--reuse-changed` reuses it and lists the difference in the results file). Writes
 `benchmarks/results/side_by_side_<task>_<suite>.md` with the table, the raw numbers as JSON beside it,
@@ -345,16 +345,20 @@ def run_differences(cmd: list[str], run_dir: Path) -> list[str]:
 
 def evaluate(name: str, variant: EvalVariant, seed: int, task: str, work: Path, budget: Budget,
              threads: int) -> dict:
+    """Evaluate one checkpoint variant with lerobot-eval, or reuse the finished evaluation of the same
+    lerobot-eval arguments (the episode count, length, variant and seed included; not the executable's path)."""
     out_dir = work / "eval" / name / variant.label.replace(" ", "_") / f"seed{seed}"
-    done = out_dir / "eval_result.json"
-    if done.is_file():
-        return json.loads(done.read_text())
-    shutil.rmtree(out_dir, ignore_errors=True)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
     cmd = [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint_dir(work / 'train' / name / f'seed{seed}')}",
            *variant.args, *TASKS[task].env_args, f"--env.episode_length={episode_length(task, budget)}",
            f"--eval.n_episodes={budget.eval_episodes}", f"--eval.batch_size={budget.eval_batch_size}",
            f"--policy.device={budget.device}", f"--seed={100_000 + seed}", f"--output_dir={out_dir}"]
+    done = out_dir / "eval_result.json"
+    if done.is_file():
+        cached = json.loads(done.read_text())
+        if cached["command"].partition(" ")[2] == " ".join(cmd[1:]):
+            return cached
+    shutil.rmtree(out_dir, ignore_errors=True)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
     seconds, _ = run_logged(cmd, out_dir.parent / f"seed{seed}.eval.log", threads)
     eval_info = json.loads((out_dir / "eval_info.json").read_text())
     result = {"eval_s": seconds, "n_episodes": eval_info["overall"]["n_episodes"], **task_metrics(task, eval_info),

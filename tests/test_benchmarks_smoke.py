@@ -223,3 +223,30 @@ def test_side_by_side_pusht_metrics_and_every_task_plots_one_of_its_metrics():
     assert side_by_side.task_metrics("pusht", eval_info) == pytest.approx({"success": 0.5, "max_coverage": 0.57})
     for name, task in side_by_side.TASKS.items():
         assert task.headline in side_by_side.task_metrics(name, eval_info), name
+
+
+def test_side_by_side_reuses_an_evaluation_only_with_the_same_lerobot_eval_arguments(tmp_path, monkeypatch):
+    """A finished evaluation of 20 episodes is not reported as one of 50: another episode count runs again."""
+    import side_by_side
+
+    runs = []
+
+    def fake_lerobot_eval(cmd, log, threads):
+        runs.append(cmd)
+        n_episodes = int(next(a for a in cmd if a.startswith("--eval.n_episodes=")).split("=")[1])
+        out_dir = Path(next(a for a in cmd if a.startswith("--output_dir=")).split("=", 1)[1])
+        out_dir.mkdir(parents=True, exist_ok=True)
+        per_task = [{"metrics": {"successes": [True] * n_episodes, "max_rewards": [1.0] * n_episodes}}]
+        (out_dir / "eval_info.json").write_text(json.dumps({"overall": {"n_episodes": n_episodes},
+                                                            "per_task": per_task}))
+        return 1.0, 0
+
+    monkeypatch.setattr(side_by_side, "run_logged", fake_lerobot_eval)
+    variant = side_by_side.nfe_variants(1)[0]
+    budget = side_by_side.replace(side_by_side.SMOKE_BUDGET, eval_episodes=20)
+    first = side_by_side.evaluate("msci", variant, 0, "pusht", tmp_path, budget, threads=1)
+    assert side_by_side.evaluate("msci", variant, 0, "pusht", tmp_path, budget, threads=1) == first
+    assert len(runs) == 1
+    more = side_by_side.evaluate("msci", variant, 0, "pusht", tmp_path,
+                                 side_by_side.replace(budget, eval_episodes=50), threads=1)
+    assert (first["n_episodes"], more["n_episodes"], len(runs)) == (20, 50, 2)
