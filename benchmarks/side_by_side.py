@@ -163,15 +163,17 @@ TOUCH_METHODS = {
                           nfe_variants(1), "front camera + state (the tactile images are excluded); same objective"),
 }
 # The objective `make demo` trains (and the smaller share that scored best) beside the baselines it must
-# beat; the same names as in the other suites, so their finished runs are reused.
-# make demo's objective is also run replanning every 4 actions instead of msci's default 8 (the same
-# checkpoint), to settle that default.
+# beat; the same names as in the other suites, so their finished runs are reused. make demo's objective is
+# also run replanning every 4 actions instead of msci's default 8 (the same checkpoint), to settle that default.
 REPLAN_EVERY_4 = EvalVariant("1 NFE replan 4", 1, ("--policy.num_inference_steps=1", "--policy.n_action_steps=4"),
                              curve="replanning every 4 actions")
-BASELINE_METHODS = {name: CONSISTENCY_METHODS[name] for name in ("msci_no_aga_mean_frac8", "msci_no_aga_mean_frac16")}
-BASELINE_METHODS["msci_no_aga_mean_frac8"] = replace(BASELINE_METHODS["msci_no_aga_mean_frac8"], variants=(
-    *BASELINE_METHODS["msci_no_aga_mean_frac8"].variants, REPLAN_EVERY_4))
-BASELINE_METHODS |= {name: MAIN_METHODS[name] for name in ("flow_matching", "diffusion")}
+BASELINE_METHODS = {
+    "msci_no_aga_mean_frac8": replace(CONSISTENCY_METHODS["msci_no_aga_mean_frac8"],
+                                      variants=(*nfe_variants(1), REPLAN_EVERY_4)),
+    "msci_no_aga_mean_frac16": CONSISTENCY_METHODS["msci_no_aga_mean_frac16"],
+    "flow_matching": MAIN_METHODS["flow_matching"],
+    "diffusion": MAIN_METHODS["diffusion"],
+}
 SUITES = {"main": MAIN_METHODS, "ablations": ABLATION_METHODS, "consistency": CONSISTENCY_METHODS,
           "touch": TOUCH_METHODS, "baselines": BASELINE_METHODS}
 
