@@ -8,6 +8,7 @@ alpha must be the same on every process. Results go to the JSON file named by ar
 
 import copy
 import json
+import os
 import sys
 
 import torch
@@ -62,10 +63,13 @@ def main(out_path: str) -> None:
             ref_optimizer.zero_grad()
     with open(out_path.replace("RANK", str(rank)), "w") as f:
         json.dump(results, f)
-    # Exiting with the gloo process group alive can abort in its threads' teardown ("terminate called
-    # without an active exception"; seen once in CI on a loaded machine), so destroy it first.
-    accelerator.wait_for_everyone()
-    accelerator.end_training()
+    # Leave without tearing gloo down: the gather above was the last collective. Its teardown is flaky on a
+    # loaded CPU machine: exiting with the group alive once aborted in gloo's threads ("terminate called
+    # without an active exception"), and destroying it first (barrier + destroy_process_group) once hung
+    # for the test's full 300 s after both ranks had written their results (pytorch/pytorch#75097).
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 if __name__ == "__main__":

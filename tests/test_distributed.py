@@ -1,14 +1,17 @@
 """Multi-process training (`accelerate launch`, DDP over gloo on CPU) and mixed precision."""
 
+import contextlib
 import json
 import math
 import os
 import re
+import signal
 import socket
 import subprocess
 import sys
 from pathlib import Path
 
+import psutil
 import pytest
 import torch
 from safetensors.torch import load_file
@@ -18,6 +21,7 @@ from test_train_cli import AGA_METRICS, SMALL
 
 BIN = Path(sys.executable).parent
 HERE = Path(__file__).parent
+HANG_TIMEOUT_S = 300  # a run takes 10-40 s on two loaded cores
 
 
 def _free_port() -> int:
@@ -31,15 +35,27 @@ def _accelerate_launch(args, cwd, env=None):
     policy on CPU, LeRobot's Accelerator(cpu=True) then trains with DDP over gloo."""
     cmd = [str(BIN / "accelerate"), "launch", "--multi_gpu", "--num_processes", "2", "--num_machines", "1",
            "--mixed_precision", "no", "--dynamo_backend", "no", "--main_process_port", str(_free_port()), *args]
+    # PYTHONFAULTHANDLER: on SIGABRT every Python process of the run prints the stack of each of its threads.
+    proc = subprocess.Popen(cmd, cwd=cwd, env=dict(os.environ, PYTHONFAULTHANDLER="1", **(env or {})),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        proc = subprocess.run(cmd, cwd=cwd, env=dict(os.environ, **(env or {})), capture_output=True, text=True,
-                              timeout=300)
-    except subprocess.TimeoutExpired as timeout:
-        # Show what the processes printed before they hung, so that a hang can be diagnosed.
-        output = (timeout.stdout or b"").decode(errors="replace") + (timeout.stderr or b"").decode(errors="replace")
-        raise AssertionError(f"two-process run hung for {timeout.timeout} s; its output ended with:\n{output[-5000:]}")
-    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-5000:]
-    return proc.stdout + proc.stderr
+        output, _ = proc.communicate(timeout=HANG_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        # A hang: have the launcher and the workers print where they are, then kill them all. The workers
+        # run in sessions of their own (torch.distributed.run), so they are found as the launcher's
+        # descendants; killing only the launcher would leave them blocked on its store, holding the pipe.
+        processes = [psutil.Process(proc.pid), *psutil.Process(proc.pid).children(recursive=True)]
+        for process in processes:
+            with contextlib.suppress(psutil.NoSuchProcess):
+                process.send_signal(signal.SIGABRT)
+        _, alive = psutil.wait_procs(processes, timeout=10)
+        for process in alive:
+            with contextlib.suppress(psutil.NoSuchProcess):
+                process.kill()
+        output, _ = proc.communicate()
+        raise AssertionError(f"two-process run hung for {HANG_TIMEOUT_S} s; its output ended with:\n{output[-8000:]}")
+    assert proc.returncode == 0, output[-5000:]
+    return output
 
 
 def test_aga_under_ddp_matches_one_process_on_the_global_batch(tmp_path):
