@@ -162,15 +162,19 @@ TOUCH_METHODS = {
     "vision_only": Method((*DEMO_OBJECTIVE, f"--policy.excluded_observation_features=[{','.join(TACTILE_KEYS)}]"),
                           nfe_variants(1), "front camera + state (the tactile images are excluded); same objective"),
 }
-# The objective `make demo` trains (and the smaller share that scored best) beside the baselines it must
-# beat; the same names as in the other suites, so their finished runs are reused. make demo's objective is
-# also run replanning every 4 actions instead of msci's default 8 (the same checkpoint), to settle that default.
+# The objective `make demo` trains (and the smaller share that scored best) and msci's defaults (the paper's
+# AGA) beside every baseline the issue names; the same names as in the other suites, so their finished runs
+# are reused. make demo's objective is also run replanning every 4 actions instead of msci's default 8 (the
+# same checkpoint), to settle that default.
 REPLAN_EVERY_4 = EvalVariant("1 NFE replan 4", 1, ("--policy.num_inference_steps=1", "--policy.n_action_steps=4"),
                              curve="replanning every 4 actions")
 BASELINE_METHODS = {
     "msci_no_aga_mean_frac8": replace(CONSISTENCY_METHODS["msci_no_aga_mean_frac8"],
                                       variants=(*nfe_variants(1), REPLAN_EVERY_4)),
     "msci_no_aga_mean_frac16": CONSISTENCY_METHODS["msci_no_aga_mean_frac16"],
+    "msci": MAIN_METHODS["msci"],
+    "shortcut": replace(MAIN_METHODS["shortcut"], variants=nfe_variants(1, 10)),
+    "meanflow": MAIN_METHODS["meanflow"],
     "flow_matching": MAIN_METHODS["flow_matching"],
     "diffusion": MAIN_METHODS["diffusion"],
 }
