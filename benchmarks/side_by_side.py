@@ -377,12 +377,19 @@ def episode_length(task: str, budget: Budget) -> int:
     return budget.episode_length or TASKS[task].episode_length
 
 
+def trains_with_aga(train_args: tuple[str, ...]) -> bool:
+    """Whether `lerobot-train` with these arguments trains with AGA (the last --policy.use_aga wins; on by default)."""
+    values = [a.split("=", 1)[1] for a in train_args if a.startswith("--policy.use_aga=")]
+    return not values or values[-1].lower() != "false"
+
+
 def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, latencies: dict, seeds: list[int],
-                 metric_names: list[str]) -> list[str]:
+                 metric_names: list[str], extra_train_args: tuple[str, ...] = ()) -> list[str]:
     """The project's targets (issue 4), each reported as met or missed from this run's numbers, for every msci
     objective in the suite (the methods named msci*: `make demo`'s objective stands in for msci in the
     baselines suite). Success targets are checked on every metric of the task; one where both sides are 0
-    everywhere shows nothing. The AGA step cost is checked only for methods that train with AGA."""
+    everywhere shows nothing. The AGA step cost is checked only for methods that train with AGA, with the
+    invocation's ``extra_train_args`` (`--train-arg`, which come last) applied."""
     def has(name: str, label: str) -> bool:
         return name in methods and any(v.label == label for v in methods[name].variants)
 
@@ -412,7 +419,7 @@ def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, lat
             ratio = median_chunk("diffusion", "DDPM 100") / median_chunk(msci, "1 NFE")
             checks.append(("met" if ratio >= 30 else "**missed**",
                            f"{msci} chunk latency >= 30x lower than diffusion DDPM 100: {ratio:.0f}x"))
-        if "flow_matching" in methods and NO_AGA[0] not in methods[msci].train_args:
+        if "flow_matching" in methods and trains_with_aga((*methods[msci].train_args, *extra_train_args)):
             ratio = mean_update_s(msci) / mean_update_s("flow_matching")
             checks.append(("met" if ratio <= 2.5 else "**missed**",
                            f"{msci}: an AGA training step <= 2.5x a plain flow-matching step: {ratio:.2f}x"))
@@ -560,7 +567,7 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
                           f" | {statistics.fmean(r['samples_per_s'] for r in runs):.0f}"
                           f" | {statistics.fmean(r['train_s'] for r in runs) / 60:.1f}"
                           f" | {max(r['peak_rss_mib'] for r in runs):,} |")
-    targets = target_lines(methods, trained, evaluated, latencies, seeds, metric_names)
+    targets = target_lines(methods, trained, evaluated, latencies, seeds, metric_names, budget.extra_train_args)
     changed_runs = [f"- {name} seed {seed}: " + "; ".join(result["differences"])
                     for (name, seed), result in trained.items() if result["differences"]]
     changed_section = ["## Reused runs whose settings differ from this invocation's", "",

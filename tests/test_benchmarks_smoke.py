@@ -211,6 +211,13 @@ def test_side_by_side_targets_are_checked_for_every_msci_objective_in_the_suite(
     ]
     assert side_by_side.target_lines({"flow_matching": methods["flow_matching"]}, trained, evaluated, latencies,
                                      seeds, ["p1"]) == []
+    # `--train-arg` comes after a method's own arguments: AGA turned off (or on) there decides the step-cost line.
+    aga_off = side_by_side.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"],
+                                        ("--policy.use_aga=false",))
+    assert not any("AGA training step" in line for line in aga_off)
+    aga_on = side_by_side.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"],
+                                       ("--policy.use_aga=true",))
+    assert "- met: msci_no_aga_mean_frac8: an AGA training step <= 2.5x a plain flow-matching step: 1.50x" in aga_on
 
 
 def test_side_by_side_pusht_metrics_and_every_task_plots_one_of_its_metrics():
