@@ -44,20 +44,21 @@ def _pyplot():
     return plt
 
 
-def bar_chart(values: Mapping[str, float], errors: Mapping[str, float] | None, ylabel: str, title: str,
+def bar_chart(values: Mapping[str, float], upper_errors: Mapping[str, float] | None, ylabel: str, title: str,
               path: Path, log_y: bool = False) -> None:
+    """One bar per key; ``upper_errors`` (e.g. p95 − median) draws a whisker above each bar only."""
     plt = _pyplot()
     names = list(values)
-    fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(names)), 4))
+    fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(names)), 5))
     ax.bar(range(len(names)), [values[n] for n in names],
-           yerr=[errors[n] for n in names] if errors else None, capsize=4)
+           yerr=[[0.0] * len(names), [upper_errors[n] for n in names]] if upper_errors else None, capsize=4)
     ax.set_xticks(range(len(names)), names, rotation=30 if len(names) > 5 else 15, ha="right")
     if log_y:
         ax.set_yscale("log")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -65,7 +66,7 @@ def line_chart(series: Mapping[str, tuple[Sequence[float], Sequence[float], Sequ
                ylabel: str, title: str, path: Path, log_x: bool = False, ylim: tuple[float, float] | None = None) -> None:
     """``series`` maps a label to (xs, means, stds); each series has x values of its own."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(9, 4))
     all_xs = sorted({x for xs, _, _ in series.values() for x in xs})
     for label, (xs, means, stds) in series.items():
         ax.errorbar(xs, means, yerr=stds, marker="o", capsize=3, label=label)
@@ -77,9 +78,10 @@ def line_chart(series: Mapping[str, tuple[Sequence[float], Sequence[float], Sequ
     if ylim:
         ax.set_ylim(*ylim)
     ax.set_title(title)
-    ax.legend()
+    # Beside the axes, not over them: with many methods an inside legend hides points.
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
 
 

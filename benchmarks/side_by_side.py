@@ -630,7 +630,7 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
     labels = {f"{n} {v}": latencies[(n, v)] for n, m in methods.items() for v in [x.label for x in m.variants]}
     bar_chart({k: statistics.median(v["chunk_ms"]) for k, v in labels.items()},
               {k: percentile(v["chunk_ms"], 0.95) - statistics.median(v["chunk_ms"]) for k, v in labels.items()},
-              "new chunk latency (ms), median; bar to p95", f"select_action on {args.task}, batch 1, CPU",
+              "new chunk latency (ms)", f"select_action on {args.task}, batch 1, CPU: median, bar to p95",
               out.with_name(out.with_suffix("").name + "_latency.png"), log_y=True)
 
 
