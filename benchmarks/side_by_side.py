@@ -14,9 +14,10 @@ One runner; every method is a configuration (the `lerobot-train` arguments it ad
 For each task it records the scripted expert's demos (`msci-record-demos`), then for each method and
 seed runs `lerobot-train`, then `lerobot-eval` once per variant (NFE, sampler) with the checkpoint, and
 times `select_action` on that checkpoint. Finished runs are reused, so an interrupted benchmark picks up
-where it stopped (`--fresh` starts over); an evaluation is reused only for the same lerobot-eval arguments. A finished run is checked against the invocation first: if its
-data, budget or any policy setting differs, a changed default included, the runner stops and names the
-setting (`--reuse-changed` reuses it and lists the difference in the results file). Writes
+where it stopped (`--fresh` starts over); an evaluation is reused only for the same lerobot-eval
+arguments. A finished run is checked against the invocation first: if its data, budget or any policy
+setting differs, a changed default included, the runner stops and names the setting (`--reuse-changed`
+reuses it and lists the difference in the results file). Writes
 `benchmarks/results/side_by_side_<task>_<suite>.md` with the table, the raw numbers as JSON beside it,
 and PNG plots: success vs NFE and latency bars.
 """
@@ -328,13 +329,18 @@ def train(name: str, method: Method, seed: int, task: str, demos: Path, work: Pa
 NOT_COMPARED = {"input_features", "output_features", "device"}
 
 
+def cli_settings(args: list[str] | tuple[str, ...]) -> dict[str, str]:
+    """`--key=value` arguments as {key: value}; of a key given twice the later wins, as in lerobot-train."""
+    return dict(arg.removeprefix("--").split("=", 1) for arg in args)
+
+
 def run_differences(cmd: list[str], run_dir: Path) -> list[str]:
     """How the finished run in ``run_dir`` differs from what the lerobot-train command ``cmd`` would train now:
     its data, budget and seed, and every policy setting, defaults included, so that a default changed since
     the run is caught. A setting the run's saved config lacks was added to the plugin after the run, and is
     not compared: this project adds options with the earlier behaviour as their default."""
     saved = json.loads((checkpoint_dir(run_dir) / "train_config.json").read_text())
-    args = dict(arg.removeprefix("--").split("=", 1) for arg in cmd[1:])
+    args = cli_settings(cmd[1:])
     policy_args = [f"--{key.removeprefix('policy.')}={value}" for key, value in args.items()
                    if key.startswith("policy.") and key != "policy.type"]
     policy_class = PreTrainedConfig.get_choice_class(args["policy.type"])
@@ -378,9 +384,10 @@ def episode_length(task: str, budget: Budget) -> int:
 
 
 def trains_with_aga(train_args: tuple[str, ...]) -> bool:
-    """Whether `lerobot-train` with these arguments trains with AGA (the last --policy.use_aga wins; on by default)."""
-    values = [a.split("=", 1)[1] for a in train_args if a.startswith("--policy.use_aga=")]
-    return not values or values[-1].lower() != "false"
+    """Whether `lerobot-train` with these msci arguments trains with AGA (the config's default without
+    --policy.use_aga)."""
+    default = PreTrainedConfig.get_choice_class("msci").__dataclass_fields__["use_aga"].default
+    return cli_settings(train_args).get("policy.use_aga", str(default)).lower() != "false"
 
 
 def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, latencies: dict, seeds: list[int],

@@ -44,7 +44,8 @@ def _accelerate_launch(args, cwd, env=None):
         # A hang: have the launcher and the workers print where they are, then kill them all. The workers
         # run in sessions of their own (torch.distributed.run), so they are found as the launcher's
         # descendants; killing only the launcher would leave them blocked on its store, holding the pipe.
-        processes = [psutil.Process(proc.pid), *psutil.Process(proc.pid).children(recursive=True)]
+        launcher = psutil.Process(proc.pid)
+        processes = [launcher, *launcher.children(recursive=True)]
         for process in processes:
             with contextlib.suppress(psutil.NoSuchProcess):
                 process.send_signal(signal.SIGABRT)
