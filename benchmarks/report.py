@@ -62,14 +62,39 @@ def bar_chart(values: Mapping[str, float], upper_errors: Mapping[str, float] | N
     plt.close(fig)
 
 
+# How far apart, in decades of a log x axis, the first and last of the points that share an x are drawn.
+LOG_DODGE_SPAN = 0.06
+
+
+def log_dodged_xs(series_xs: Sequence[Sequence[float]]) -> list[list[float]]:
+    """The x values of each series, with the points that several series have at the same x spread evenly over
+    ``LOG_DODGE_SPAN`` decades around it (in series order), so that they do not hide each other (e.g. many
+    one-NFE methods with equal scores). An x that only one series has is kept as it is."""
+    sharing = {}
+    for i, xs in enumerate(series_xs):
+        for x in xs:
+            sharing.setdefault(x, []).append(i)
+
+    def dodged(i: int, x: float) -> float:
+        owners = sharing[x]
+        if len(owners) == 1:
+            return x
+        return x * 10 ** (LOG_DODGE_SPAN * (owners.index(i) / (len(owners) - 1) - 0.5))
+
+    return [[dodged(i, x) for x in xs] for i, xs in enumerate(series_xs)]
+
+
 def line_chart(series: Mapping[str, tuple[Sequence[float], Sequence[float], Sequence[float]]], xlabel: str,
                ylabel: str, title: str, path: Path, log_x: bool = False, ylim: tuple[float, float] | None = None) -> None:
-    """``series`` maps a label to (xs, means, stds); each series has x values of its own."""
+    """``series`` maps a label to (xs, means, stds); each series has x values of its own. On a log x axis
+    points that several series share an x at are dodged sideways by a few percent (``log_dodged_xs``);
+    the ticks stay at the true x."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(9, 4))
     all_xs = sorted({x for xs, _, _ in series.values() for x in xs})
-    for label, (xs, means, stds) in series.items():
-        ax.errorbar(xs, means, yerr=stds, marker="o", capsize=3, label=label)
+    drawn_xs = log_dodged_xs([xs for xs, _, _ in series.values()]) if log_x else [xs for xs, _, _ in series.values()]
+    for drawn, (label, (_, means, stds)) in zip(drawn_xs, series.items()):
+        ax.errorbar(drawn, means, yerr=stds, marker="o", capsize=3, label=label)
     if log_x:
         ax.set_xscale("log")
         ax.set_xticks(all_xs, [str(x) for x in all_xs])

@@ -257,3 +257,19 @@ def test_side_by_side_reuses_an_evaluation_only_with_the_same_lerobot_eval_argum
     more = side_by_side.evaluate("msci", variant, 0, "pusht", tmp_path,
                                  side_by_side.replace(budget, eval_episodes=50), threads=1)
     assert (first["n_episodes"], more["n_episodes"], len(runs)) == (20, 50, 2)
+
+
+def test_line_chart_dodges_only_the_points_that_series_share_and_keeps_their_order():
+    """Nine one-NFE ablation points at NFE 1 hid each other: the points at a shared x are spread apart in series
+    order, and an x only one series has (the default's 3, 5, 10 NFE) stays where it is."""
+    from report import LOG_DODGE_SPAN, log_dodged_xs
+
+    drawn = log_dodged_xs([[1, 3, 10], [1], [1], [1, 10]])
+    at_one = [xs[0] for xs in drawn]
+    assert at_one == sorted(at_one) and len(set(at_one)) == 4
+    assert at_one[0] == pytest.approx(10 ** (-LOG_DODGE_SPAN / 2))
+    assert at_one[-1] == pytest.approx(10 ** (LOG_DODGE_SPAN / 2))
+    assert drawn[0][1] == 3
+    assert drawn[0][2] == pytest.approx(10 * 10 ** (-LOG_DODGE_SPAN / 2))
+    assert drawn[3][1] == pytest.approx(10 * 10 ** (LOG_DODGE_SPAN / 2))
+    assert log_dodged_xs([[1, 2]]) == [[1, 2]]
