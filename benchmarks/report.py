@@ -91,8 +91,9 @@ def line_chart(series: Mapping[str, tuple[Sequence[float], Sequence[float], Sequ
     the ticks stay at the true x."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(9, 4))
-    all_xs = sorted({x for xs, _, _ in series.values() for x in xs})
-    drawn_xs = log_dodged_xs([xs for xs, _, _ in series.values()]) if log_x else [xs for xs, _, _ in series.values()]
+    xs_per_series = [xs for xs, _, _ in series.values()]
+    all_xs = sorted({x for xs in xs_per_series for x in xs})
+    drawn_xs = log_dodged_xs(xs_per_series) if log_x else xs_per_series
     for drawn, (label, (_, means, stds)) in zip(drawn_xs, series.items()):
         ax.errorbar(drawn, means, yerr=stds, marker="o", capsize=3, label=label)
     if log_x:
