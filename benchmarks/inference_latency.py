@@ -173,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
         "other calls pop the queue. Raw per-call times are in the JSON file beside this one.",
     ]
     write_results(out, lines, {"command": command, "raw": raw})
-    bar_chart({n: m for n, m, *_ in rows}, {n: p - m for n, m, p, *_ in rows}, "new chunk latency (ms), median; bar to p95",
+    bar_chart({n: m for n, m, *_ in rows}, {n: (0.0, p - m) for n, m, p, *_ in rows},
+              "new chunk latency (ms), median; bar to p95",
               "msci select_action, batch 1, CPU", out.with_suffix(".png"))
     return 0
 

@@ -44,17 +44,20 @@ def _pyplot():
     return plt
 
 
-def bar_chart(values: Mapping[str, float], upper_errors: Mapping[str, float] | None, ylabel: str, title: str,
-              path: Path, log_y: bool = False) -> None:
-    """One bar per key; ``upper_errors`` (e.g. p95 − median) draws a whisker above each bar only."""
+def bar_chart(values: Mapping[str, float], errors: Mapping[str, tuple[float, float]] | None, ylabel: str,
+              title: str, path: Path, log_y: bool = False, ylim: tuple[float, float] | None = None) -> None:
+    """One bar per key; ``errors`` gives each bar's whisker as (below, above) its top, e.g. (0, p95 − median)
+    for a latency or (std, std) for a mean over seeds."""
     plt = _pyplot()
     names = list(values)
     fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(names)), 5))
     ax.bar(range(len(names)), [values[n] for n in names],
-           yerr=[[0.0] * len(names), [upper_errors[n] for n in names]] if upper_errors else None, capsize=4)
+           yerr=[[errors[n][0] for n in names], [errors[n][1] for n in names]] if errors else None, capsize=4)
     ax.set_xticks(range(len(names)), names, rotation=30 if len(names) > 5 else 15, ha="right")
     if log_y:
         ax.set_yscale("log")
+    if ylim:
+        ax.set_ylim(*ylim)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     fig.tight_layout()

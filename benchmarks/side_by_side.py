@@ -19,7 +19,7 @@ arguments. A finished run is checked against the invocation first: if its data, 
 setting differs, a changed default included, the runner stops and names the setting (`--reuse-changed`
 reuses it and lists the difference in the results file). Writes
 `benchmarks/results/side_by_side_<task>_<suite>.md` with the table, the raw numbers as JSON beside it,
-and PNG plots: success vs NFE and latency bars.
+and PNG plots: success vs NFE, success per variant (bars, ± std over seeds) and latency bars.
 """
 
 from __future__ import annotations
@@ -615,7 +615,8 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
         *[f"- **{name}**: {m.description}. Extra training arguments: `{' '.join(m.train_args) or '(none)'}`"
           for name, m in methods.items()],
         "",
-        f"Plots: `{out.with_suffix('').name}_success_vs_nfe.png`, `{out.with_suffix('').name}_latency.png`.",
+        f"Plots: `{out.with_suffix('').name}_success_vs_nfe.png`, `{out.with_suffix('').name}_success.png`,"
+        f" `{out.with_suffix('').name}_latency.png`.",
         "",
         *changed_section,
     ]
@@ -634,9 +635,16 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
                                                   [s for _, s in means_stds])
     line_chart(series, "network evaluations per chunk (NFE)", task.headline, f"{args.task}: {task.headline} vs NFE",
                out.with_name(out.with_suffix("").name + "_success_vs_nfe.png"), log_x=True, ylim=(-0.05, 1.05))
+    # Many one-NFE rows (the ablations) crowd the NFE axis at 1; one bar per variant shows them apart.
+    scores = {f"{n} {v.label}": mean_std([evaluated[(n, v.label, s)][task.headline] for s in seeds])
+              for n, m in methods.items() for v in m.variants}
+    bar_chart({k: mean for k, (mean, _) in scores.items()}, {k: (std, std) for k, (_, std) in scores.items()},
+              f"{task.headline}, mean ± std over {len(seeds)} training seed(s)",
+              f"{args.task}: {task.headline} per variant",
+              out.with_name(out.with_suffix("").name + "_success.png"), ylim=(0.0, 1.05))
     labels = {f"{n} {v}": latencies[(n, v)] for n, m in methods.items() for v in [x.label for x in m.variants]}
     bar_chart({k: statistics.median(v["chunk_ms"]) for k, v in labels.items()},
-              {k: percentile(v["chunk_ms"], 0.95) - statistics.median(v["chunk_ms"]) for k, v in labels.items()},
+              {k: (0.0, percentile(v["chunk_ms"], 0.95) - statistics.median(v["chunk_ms"])) for k, v in labels.items()},
               "new chunk latency (ms)", f"select_action on {args.task}, batch 1, CPU: median, bar to p95",
               out.with_name(out.with_suffix("").name + "_latency.png"), log_y=True)
 

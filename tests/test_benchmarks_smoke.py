@@ -84,7 +84,7 @@ def test_side_by_side_smoke_trains_evaluates_and_tables_msci_and_diffusion(tmp_p
     assert set(raw["eval"]) == {"msci/1 NFE/seed0", "diffusion/DDPM 100/seed0"}
     assert all(r["n_episodes"] == 1 for r in raw["eval"].values())
     assert raw["latency"]["msci/1 NFE"]["parameters"] < raw["latency"]["diffusion/DDPM 100"]["parameters"] * 2
-    for plot in ("sbs_success_vs_nfe.png", "sbs_latency.png"):
+    for plot in ("sbs_success_vs_nfe.png", "sbs_success.png", "sbs_latency.png"):
         assert (tmp_path / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
     # The finished runs are checked against what an invocation asks for, defaults included: a run of other
