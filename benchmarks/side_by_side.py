@@ -557,6 +557,7 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
     out = args.out or RESULTS / f"side_by_side_{suffix}.md"
     command = "python benchmarks/side_by_side.py " + shlex.join(argv if argv is not None else sys.argv[1:])
     seeds = args.seeds
+    plot_names = {kind: f"{out.with_suffix('').name}_{kind}.png" for kind in ("success_vs_nfe", "success", "latency")}
 
     rows = []
     for name, method in methods.items():
@@ -615,8 +616,7 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
         *[f"- **{name}**: {m.description}. Extra training arguments: `{' '.join(m.train_args) or '(none)'}`"
           for name, m in methods.items()],
         "",
-        f"Plots: `{out.with_suffix('').name}_success_vs_nfe.png`, `{out.with_suffix('').name}_success.png`,"
-        f" `{out.with_suffix('').name}_latency.png`.",
+        f"Plots: `{plot_names['success_vs_nfe']}`, `{plot_names['success']}`, `{plot_names['latency']}`.",
         "",
         *changed_section,
     ]
@@ -626,27 +626,28 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
            "latency": {f"{n}/{v}": r for (n, v), r in latencies.items()}}
     write_results(out, lines, raw)
 
+    # The headline metric's mean and std over the seeds, per (method, variant label).
+    scores = {(n, v.label): mean_std([evaluated[(n, v.label, s)][task.headline] for s in seeds])
+              for n, m in methods.items() for v in m.variants}
     series = {}
     for name, method in methods.items():
         for curve in dict.fromkeys(v.curve for v in method.variants):
             variants = sorted((v for v in method.variants if v.curve == curve), key=lambda v: v.nfe)
-            means_stds = [mean_std([evaluated[(name, v.label, s)][task.headline] for s in seeds]) for v in variants]
-            series[f"{name} {curve}".strip()] = ([v.nfe for v in variants], [m for m, _ in means_stds],
-                                                  [s for _, s in means_stds])
+            series[f"{name} {curve}".strip()] = ([v.nfe for v in variants],
+                                                  [scores[(name, v.label)][0] for v in variants],
+                                                  [scores[(name, v.label)][1] for v in variants])
     line_chart(series, "network evaluations per chunk (NFE)", task.headline, f"{args.task}: {task.headline} vs NFE",
-               out.with_name(out.with_suffix("").name + "_success_vs_nfe.png"), log_x=True, ylim=(-0.05, 1.05))
+               out.with_name(plot_names["success_vs_nfe"]), log_x=True, ylim=(-0.05, 1.05))
     # Many one-NFE rows (the ablations) crowd the NFE axis at 1; one bar per variant shows them apart.
-    scores = {f"{n} {v.label}": mean_std([evaluated[(n, v.label, s)][task.headline] for s in seeds])
-              for n, m in methods.items() for v in m.variants}
-    bar_chart({k: mean for k, (mean, _) in scores.items()}, {k: (std, std) for k, (_, std) in scores.items()},
+    bar_chart({f"{n} {v}": mean for (n, v), (mean, _) in scores.items()},
+              {f"{n} {v}": (std, std) for (n, v), (_, std) in scores.items()},
               f"{task.headline}, mean ± std over {len(seeds)} training seed(s)",
-              f"{args.task}: {task.headline} per variant",
-              out.with_name(out.with_suffix("").name + "_success.png"), ylim=(0.0, 1.05))
+              f"{args.task}: {task.headline} per variant", out.with_name(plot_names["success"]), ylim=(0.0, 1.05))
     labels = {f"{n} {v}": latencies[(n, v)] for n, m in methods.items() for v in [x.label for x in m.variants]}
     bar_chart({k: statistics.median(v["chunk_ms"]) for k, v in labels.items()},
               {k: (0.0, percentile(v["chunk_ms"], 0.95) - statistics.median(v["chunk_ms"])) for k, v in labels.items()},
               "new chunk latency (ms)", f"select_action on {args.task}, batch 1, CPU: median, bar to p95",
-              out.with_name(out.with_suffix("").name + "_latency.png"), log_y=True)
+              out.with_name(plot_names["latency"]), log_y=True)
 
 
 if __name__ == "__main__":
