@@ -9,6 +9,7 @@ One runner; every method is a configuration (the `lerobot-train` arguments it ad
     python benchmarks/side_by_side.py --task kitchen_one_subtask --suite baselines --seeds 0 1 2   # make demo's task
     python benchmarks/side_by_side.py --task tactile_place --suite touch --seeds 0 1 2   # does touch help?
     python benchmarks/side_by_side.py --task tactile_place --suite touch --device cuda --jobs 6 --num-workers 2
+    python benchmarks/side_by_side.py --task tactile_place --suite touch --observation-size 64   # a cheaper camera
     python benchmarks/side_by_side.py --smoke        # a minute; what the test suite runs (2 methods, 2 steps)
 
 For each task it records the scripted expert's demos (`msci-record-demos`), then for each method and
@@ -43,6 +44,7 @@ import torch
 from lerobot.configs.policies import PreTrainedConfig
 from tqdm import tqdm
 
+from lerobot_policy_msci.envs.configs import MsciTactilePlaceEnvConfig
 from lerobot_policy_msci.envs.kitchen import SUBTASKS, kitchen_metrics_from_eval_info
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -243,6 +245,7 @@ class Budget:
     extra_train_args: tuple[str, ...] = field(default_factory=tuple)
     device: str = "cpu"  # where lerobot-train and lerobot-eval run; latency is always timed on the CPU
     num_workers: int = 0  # lerobot-train's data-loader processes per training
+    observation_size: int | None = None  # tactile_place only: the front camera's width and height; None: the env's
 
 
 # Two steps on 4 samples, one 20-step episode, 8-step chunks: the runner end to end, in about a minute.
@@ -282,12 +285,34 @@ def checkpoint_dir(train_dir: Path) -> Path:
     return train_dir / "checkpoints" / "last" / "pretrained_model"
 
 
+def record_args(task: str, budget: Budget) -> list[str]:
+    """`msci-record-demos` arguments of the task at this budget (without the episode count and paths)."""
+    size = ["--observation-size", str(budget.observation_size)] if budget.observation_size else []
+    return [*TASKS[task].record_args, *size]
+
+
+def env_args(task: str, budget: Budget) -> list[str]:
+    """`lerobot-eval` env arguments of the task at this budget (without the episode length)."""
+    size = budget.observation_size
+    return [*TASKS[task].env_args, *([f"--env.observation_width={size}", f"--env.observation_height={size}"]
+                                     if size else [])]
+
+
 def record_demos(task: str, work: Path, budget: Budget) -> Path:
+    """The work dir's demos, recorded first if missing. Demos recorded at another camera size than the budget
+    asks for are an error: the policies would train on images the evaluation env does not produce."""
     root = work / "demos"
-    if not (root / "meta" / "info.json").is_file():
+    info = root / "meta" / "info.json"
+    if not info.is_file():
         shutil.rmtree(root, ignore_errors=True)
-        run_logged([str(BIN / "msci-record-demos"), *TASKS[task].record_args, "--episodes", str(budget.demo_episodes),
+        run_logged([str(BIN / "msci-record-demos"), *record_args(task, budget), "--episodes", str(budget.demo_episodes),
                     "--root", str(root), "--repo-id", f"local/{task}_bench"], work / "record.log", threads=1)
+    if task == "tactile_place":
+        recorded = json.loads(info.read_text())["features"]["observation.images.front"]["shape"][:2]
+        expected = [budget.observation_size or MsciTactilePlaceEnvConfig.observation_height] * 2
+        if recorded != expected:
+            raise SystemExit(f"{root}: observation.images.front was recorded at height x width {recorded}, this "
+                             f"invocation asks for {expected} (--observation-size); use another --work-dir")
     return root
 
 
@@ -361,7 +386,7 @@ def evaluate(name: str, variant: EvalVariant, seed: int, task: str, work: Path, 
     lerobot-eval arguments (the episode count, length, variant and seed included; not the executable's path)."""
     out_dir = work / "eval" / name / variant.label.replace(" ", "_") / f"seed{seed}"
     cmd = [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint_dir(work / 'train' / name / f'seed{seed}')}",
-           *variant.args, *TASKS[task].env_args, f"--env.episode_length={episode_length(task, budget)}",
+           *variant.args, *env_args(task, budget), f"--env.episode_length={episode_length(task, budget)}",
            f"--eval.n_episodes={budget.eval_episodes}", f"--eval.batch_size={budget.eval_batch_size}",
            f"--policy.device={budget.device}", f"--seed={100_000 + seed}", f"--output_dir={out_dir}"]
     done = out_dir / "eval_result.json"
@@ -481,6 +506,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="cpu", help="where lerobot-train and lerobot-eval run (cpu, cuda); "
                         "select_action latency is timed on the CPU either way")
     parser.add_argument("--num-workers", type=int, default=0, help="lerobot-train's data-loader processes per training")
+    parser.add_argument("--observation-size", type=int, default=None,
+                        help="tactile_place only: width and height of the front camera image, for the demos and "
+                             "the evaluation env (default the env's 96)")
     parser.add_argument("--work-dir", type=Path, default=None, help="default outputs/side_by_side/<task>")
     parser.add_argument("--fresh", action="store_true", help="delete the work dir's runs first")
     parser.add_argument("--reuse-changed", action="store_true",
@@ -493,7 +521,9 @@ def main(argv: list[str] | None = None) -> int:
     methods = SUITES[args.suite]
     budget = Budget(args.steps, args.batch_size, args.eval_episodes, args.eval_batch_size, args.demo_episodes,
                     args.latency_chunks, args.lr, args.warmup, extra_train_args=tuple(args.train_arg),
-                    device=args.device, num_workers=args.num_workers)
+                    device=args.device, num_workers=args.num_workers, observation_size=args.observation_size)
+    if args.observation_size is not None and args.task != "tactile_place":
+        raise SystemExit(f"--observation-size is for --task tactile_place (its front camera), not {args.task!r}")
     if args.smoke:
         # Two methods (msci and diffusion for the main suite), their first variant, one seed, 2 steps,
         # one 20-step episode.
@@ -502,7 +532,7 @@ def main(argv: list[str] | None = None) -> int:
                              methods[k].family) for k in names}
         args.seeds = [0]
         budget = replace(SMOKE_BUDGET, extra_train_args=(*SMOKE_BUDGET.extra_train_args, *args.train_arg),
-                         device=args.device, num_workers=args.num_workers)
+                         device=args.device, num_workers=args.num_workers, observation_size=args.observation_size)
     if args.methods:
         unknown = sorted(set(args.methods) - set(methods))
         if unknown:
@@ -588,7 +618,8 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
         " seed and"
         f" variant, {budget.latency_chunks} timed chunks per variant; trainings and evaluations {args.jobs} at a"
         f" time with 1 thread each, on {budget.device} ({budget.num_workers} data-loader workers per training)",
-        f"demos: `msci-record-demos {' '.join(task.record_args)} --episodes {budget.demo_episodes}` (successes kept)",
+        f"demos: `msci-record-demos {' '.join(record_args(args.task, budget))} --episodes {budget.demo_episodes}`"
+        " (successes kept)",
         f"wall time of this invocation: {elapsed / 60:.1f} min; finished runs of earlier invocations in the work dir"
         f" are reused. Recorded process time: training {sum(r['train_s'] for r in trained.values()) / 60:.0f} min,"
         f" evaluation {sum(r['eval_s'] for r in evaluated.values()) / 60:.0f} min (jobs ran {args.jobs} at a time)",

@@ -83,7 +83,10 @@ def rollout(checkpoint: Path, seeds: list[int], episode_length: int) -> list[dic
         raise SystemExit(f"{checkpoint}: inputs {unknown} are not msci_tactile_place features "
                          f"{sorted(TACTILE_PLACE_FEATURES)}; is it a tactile_place work dir?")
     preprocessor, postprocessor = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
-    envs = [MsciTactilePlaceEnv() for _ in seeds]
+    # The camera at the size the policy was trained on (side_by_side.py --observation-size).
+    front = policy.config.input_features.get("observation.images.front")
+    camera = {} if front is None else {"observation_height": front.shape[1], "observation_width": front.shape[2]}
+    envs = [MsciTactilePlaceEnv(**camera) for _ in seeds]
     observations = [env.reset(seed=seed)[0] for env, seed in zip(envs, seeds, strict=True)]
     policy.reset()
     stages = [EpisodeStages() for _ in envs]

@@ -106,14 +106,16 @@ def test_side_by_side_smoke_trains_evaluates_and_tables_msci_and_diffusion(tmp_p
 def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_images(tmp_path):
     """The vision+tactile evidence run at smoke size: lerobot-train on recorded msci_tactile_place demos
     with the tactile pads and with them excluded, then lerobot-eval on the env type. With one observation
-    step, through --train-arg, as the CPU-sized touch benchmark trains."""
+    step, through --train-arg, and a 32 x 32 camera, as the CPU-sized touch benchmarks train. A camera size
+    other than the recorded demos' is refused, and the option is tactile_place's only."""
     import side_by_side
 
     out = tmp_path / "touch.md"
     argv = ["--smoke", "--task", "tactile_place", "--suite", "touch", "--work-dir", str(tmp_path / "work"),
-            "--out", str(out), "--train-arg=--policy.n_obs_steps=1"]
+            "--out", str(out), "--train-arg=--policy.n_obs_steps=1", "--observation-size", "32"]
     assert side_by_side.main(argv) == 0
     text = out.read_text()
+    assert "`msci-record-demos --task tactile_place --observation-size 32 --episodes 2`" in text
     assert "| vision_tactile | 1 NFE |" in text and "| vision_only | 1 NFE |" in text
     assert "--policy.drop_n_last_frames=3 --policy.n_obs_steps=1`" in text  # the smoke budget's, then ours
     assert "touch helps: vision + tactile >= vision only" in text
@@ -123,9 +125,18 @@ def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_imag
     tactile = set(side_by_side.TACTILE_KEYS)
     assert tactile <= set(configs["vision_tactile"]["input_features"])
     assert not tactile & set(configs["vision_only"]["input_features"])
-    assert "observation.images.front" in configs["vision_only"]["input_features"]
+    fronts = [configs[name]["input_features"]["observation.images.front"]["shape"] for name in configs]
+    assert fronts == [[3, 32, 32]] * 2
+    eval_command = json.loads(next((tmp_path / "work" / "eval" / "vision_only").glob("*/seed0/eval_result.json"))
+                              .read_text())["command"]
+    assert "--env.observation_width=32 --env.observation_height=32" in eval_command
+    with pytest.raises(SystemExit, match=r"recorded at height x width \[32, 32\], this invocation asks for \[48, 48\]"):
+        side_by_side.main([*argv[:-1], "48"])
+    with pytest.raises(SystemExit, match="--observation-size is for --task tactile_place"):
+        side_by_side.main(["--smoke", "--task", "pusht", "--observation-size", "32", "--work-dir",
+                           str(tmp_path / "w2")])
 
-    import tactile_place_stages
+    import tactile_place_stages  # its envs must take the checkpoints' 32 x 32 camera, not the default 96
 
     stages_out = tmp_path / "stages.md"
     assert tactile_place_stages.main(["--work-dir", str(tmp_path / "work"), "--smoke", "--out", str(stages_out)]) == 0
