@@ -49,7 +49,7 @@ from lerobot_policy_msci.envs.kitchen import SUBTASKS, kitchen_metrics_from_eval
 
 sys.path.insert(0, str(Path(__file__).parent))
 from inference_latency import checkpoint_latency, percentile  # noqa: E402
-from report import bar_chart, header_lines, line_chart, write_results  # noqa: E402
+from report import bar_chart, header_lines, line_chart, one_sided_fisher_p, write_results  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
 BIN = Path(sys.executable).parent
@@ -215,6 +215,12 @@ TASKS = {
     "tactile_place": Task(("--task", "tactile_place"), ("--env.type=msci_tactile_place", "--eval.use_async_envs=false"),
                           "success", 200),
 }
+
+
+# Metrics that are a mean over episodes rather than a fraction of them: no success count to test.
+MEAN_METRICS = {"max_coverage"}
+# The one-sided p below which a difference in a success rate is read as more than episode-to-episode luck.
+SIGNIFICANCE = 0.05
 
 
 def task_metrics(task: str, eval_info: dict) -> dict[str, float]:
@@ -420,19 +426,46 @@ def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, lat
     """The project's targets (issue 4), each reported as met or missed from this run's numbers, for every msci
     objective in the suite (the methods named msci*: `make demo`'s objective stands in for msci in the
     baselines suite). Success targets are checked on every metric of the task; one where both sides are 0
-    everywhere shows nothing. The AGA step cost is checked only for methods that train with AGA, with the
-    invocation's ``extra_train_args`` (`--train-arg`, which come last) applied."""
+    everywhere shows nothing; each success rate's line gives its episodes pooled over the seeds and the
+    one-sided Fisher p of the difference. "Touch helps" claims a gain, so it is met only beyond noise (p <
+    SIGNIFICANCE). The AGA step cost is checked only for methods that train with AGA, with the invocation's
+    ``extra_train_args`` (`--train-arg`, which come last) applied."""
     def has(name: str, label: str) -> bool:
         return name in methods and any(v.label == label for v in methods[name].variants)
 
     def scores(name: str, label: str) -> dict[str, float]:
         return {m: statistics.fmean(evaluated[(name, label, s)][m] for s in seeds) for m in metric_names}
 
-    def compare(text: str, a: dict[str, float], b: dict[str, float], margin: float) -> tuple[str, str]:
-        values = ", ".join(f"{m} {a[m]:.3f} vs {b[m]:.3f}" for m in metric_names)
-        if not any(a.values()) and not any(b.values()):
-            return "not shown (both 0 on every metric)", f"{text}: {values}"
-        return ("met" if all(a[m] >= b[m] - margin for m in metric_names) else "**missed**"), f"{text}: {values}"
+    def counts(name: str, label: str, metric: str) -> tuple[int, int]:
+        """The metric's successes and episodes, pooled over the seeds."""
+        runs = [evaluated[(name, label, s)] for s in seeds]
+        return round(sum(r[metric] * r["n_episodes"] for r in runs)), sum(r["n_episodes"] for r in runs)
+
+    def compare(text: str, a: tuple[str, str], b: tuple[str, str], margin: float,
+                superiority: bool = False) -> tuple[str, str]:
+        """a's scores against b's on every metric. A non-inferiority claim (a >= b - margin) is judged on the
+        means; a superiority claim (a > b) is met only where every success rate is higher with one-sided
+        Fisher p < SIGNIFICANCE on the pooled episodes, and missed only where b's is higher by that test."""
+        a_scores, b_scores = scores(*a), scores(*b)
+        p_higher, p_lower, values = {}, {}, []
+        for m in metric_names:
+            value = f"{m} {a_scores[m]:.3f} vs {b_scores[m]:.3f}"
+            if m not in MEAN_METRICS:
+                (a_hits, a_n), (b_hits, b_n) = counts(*a, m), counts(*b, m)
+                p_higher[m] = one_sided_fisher_p(a_hits, a_n, b_hits, b_n)
+                p_lower[m] = one_sided_fisher_p(b_hits, b_n, a_hits, a_n)
+                value += f" ({a_hits}/{a_n} vs {b_hits}/{b_n} episodes, one-sided Fisher p {p_higher[m]:.2g})"
+            values.append(value)
+        line = f"{text}: {', '.join(values)}"
+        if not any(a_scores.values()) and not any(b_scores.values()):
+            return "not shown (both 0 on every metric)", line
+        if not superiority:
+            return ("met" if all(a_scores[m] >= b_scores[m] - margin for m in metric_names) else "**missed**"), line
+        if p_higher and all(p < SIGNIFICANCE for p in p_higher.values()):
+            return "met", line
+        if any(p < SIGNIFICANCE for p in p_lower.values()):
+            return "**missed**", line
+        return f"not shown (within noise: p >= {SIGNIFICANCE} on a success rate)", line
 
     def median_chunk(name: str, label: str) -> float:
         return statistics.median(latencies[(name, label)]["chunk_ms"])
@@ -443,11 +476,10 @@ def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, lat
     checks = []
     for msci in (name for name in methods if name.startswith("msci") and has(name, "1 NFE")):
         if has("shortcut", "1 NFE"):
-            checks.append(compare(f"{msci} 1 NFE >= Shortcut 1 NFE", scores(msci, "1 NFE"), scores("shortcut", "1 NFE"),
-                                  0.0))
+            checks.append(compare(f"{msci} 1 NFE >= Shortcut 1 NFE", (msci, "1 NFE"), ("shortcut", "1 NFE"), 0.0))
         if has("diffusion", "DDPM 100"):
-            checks.append(compare(f"{msci} 1 NFE within 2 points of diffusion DDPM 100", scores(msci, "1 NFE"),
-                                  scores("diffusion", "DDPM 100"), 0.02))
+            checks.append(compare(f"{msci} 1 NFE within 2 points of diffusion DDPM 100", (msci, "1 NFE"),
+                                  ("diffusion", "DDPM 100"), 0.02))
             ratio = median_chunk("diffusion", "DDPM 100") / median_chunk(msci, "1 NFE")
             checks.append(("met" if ratio >= 30 else "**missed**",
                            f"{msci} chunk latency >= 30x lower than diffusion DDPM 100: {ratio:.0f}x"))
@@ -456,8 +488,8 @@ def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, lat
             checks.append(("met" if ratio <= 2.5 else "**missed**",
                            f"{msci}: an AGA training step <= 2.5x a plain flow-matching step: {ratio:.2f}x"))
     if has("vision_tactile", "1 NFE") and has("vision_only", "1 NFE"):
-        checks.append(compare("touch helps: vision + tactile >= vision only", scores("vision_tactile", "1 NFE"),
-                              scores("vision_only", "1 NFE"), 0.0))
+        checks.append(compare("touch helps: vision + tactile > vision only", ("vision_tactile", "1 NFE"),
+                              ("vision_only", "1 NFE"), 0.0, superiority=True))
     if not checks:
         return []
     return ["## Targets", "", *[f"- {verdict}: {text}" for verdict, text in checks], ""]

@@ -118,7 +118,7 @@ def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_imag
     assert "`msci-record-demos --task tactile_place --observation-size 32 --episodes 2`" in text
     assert "| vision_tactile | 1 NFE |" in text and "| vision_only | 1 NFE |" in text
     assert "--policy.drop_n_last_frames=3 --policy.n_obs_steps=1`" in text  # the smoke budget's, then ours
-    assert "touch helps: vision + tactile >= vision only" in text
+    assert "touch helps: vision + tactile > vision only" in text
     configs = {name: json.loads((tmp_path / "work" / "train" / name / "seed0" / "checkpoints" / "last"
                                  / "pretrained_model" / "config.json").read_text()) for name in ("vision_tactile", "vision_only")}
     assert [configs[name]["n_obs_steps"] for name in configs] == [1, 1]
@@ -195,7 +195,8 @@ def test_side_by_side_kitchen_tasks_score_the_subtasks_their_episodes_need():
 
 def test_side_by_side_targets_are_checked_for_every_msci_objective_in_the_suite():
     """Each msci* method is held to the targets against the baselines present; the AGA step cost only where
-    AGA trains; a miss is reported as one."""
+    AGA trains; a miss is reported as one. The p values (pooled 40 episodes a side) agree with
+    scipy.stats.fisher_exact(..., alternative="greater")."""
     import side_by_side
 
     methods = {name: side_by_side.MAIN_METHODS[name] for name in ("msci", "shortcut", "flow_matching", "diffusion")}
@@ -203,7 +204,8 @@ def test_side_by_side_targets_are_checked_for_every_msci_objective_in_the_suite(
     seeds = [0, 1]
     p1 = {("msci", "1 NFE"): [0.50, 0.40], ("msci_no_aga_mean_frac8", "1 NFE"): [0.30, 0.30],
           ("shortcut", "1 NFE"): [0.40, 0.40], ("diffusion", "DDPM 100"): [0.45, 0.45]}
-    evaluated = {(name, label, s): {"p1": scores[i]} for (name, label), scores in p1.items() for i, s in enumerate(seeds)}
+    evaluated = {(name, label, s): {"p1": scores[i], "n_episodes": 20} for (name, label), scores in p1.items()
+                 for i, s in enumerate(seeds)}
     chunk_ms = {"msci": 4.0, "msci_no_aga_mean_frac8": 20.0, "diffusion": 400.0}
     latencies = {(name, label): {"chunk_ms": [chunk_ms[name]] * 3} for name, label in p1 if name in chunk_ms}
     update_s = {"msci": 0.6, "msci_no_aga_mean_frac8": 0.3, "shortcut": 0.3, "flow_matching": 0.2, "diffusion": 0.3}
@@ -212,12 +214,15 @@ def test_side_by_side_targets_are_checked_for_every_msci_objective_in_the_suite(
     lines = side_by_side.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"])
     targets = [line for line in lines if line.startswith("- ")]
     assert targets == [
-        "- met: msci 1 NFE >= Shortcut 1 NFE: p1 0.450 vs 0.400",
-        "- met: msci 1 NFE within 2 points of diffusion DDPM 100: p1 0.450 vs 0.450",
+        "- met: msci 1 NFE >= Shortcut 1 NFE: p1 0.450 vs 0.400 (18/40 vs 16/40 episodes, one-sided Fisher p 0.41)",
+        "- met: msci 1 NFE within 2 points of diffusion DDPM 100: p1 0.450 vs 0.450 (18/40 vs 18/40 episodes,"
+        " one-sided Fisher p 0.59)",
         "- met: msci chunk latency >= 30x lower than diffusion DDPM 100: 100x",
         "- **missed**: msci: an AGA training step <= 2.5x a plain flow-matching step: 3.00x",
-        "- **missed**: msci_no_aga_mean_frac8 1 NFE >= Shortcut 1 NFE: p1 0.300 vs 0.400",
-        "- **missed**: msci_no_aga_mean_frac8 1 NFE within 2 points of diffusion DDPM 100: p1 0.300 vs 0.450",
+        "- **missed**: msci_no_aga_mean_frac8 1 NFE >= Shortcut 1 NFE: p1 0.300 vs 0.400 (12/40 vs 16/40 episodes,"
+        " one-sided Fisher p 0.88)",
+        "- **missed**: msci_no_aga_mean_frac8 1 NFE within 2 points of diffusion DDPM 100: p1 0.300 vs 0.450"
+        " (12/40 vs 18/40 episodes, one-sided Fisher p 0.95)",
         "- **missed**: msci_no_aga_mean_frac8 chunk latency >= 30x lower than diffusion DDPM 100: 20x",
     ]
     assert side_by_side.target_lines({"flow_matching": methods["flow_matching"]}, trained, evaluated, latencies,
@@ -229,6 +234,40 @@ def test_side_by_side_targets_are_checked_for_every_msci_objective_in_the_suite(
     aga_on = side_by_side.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"],
                                        ("--policy.use_aga=true",))
     assert "- met: msci_no_aga_mean_frac8: an AGA training step <= 2.5x a plain flow-matching step: 1.50x" in aga_on
+
+
+@pytest.mark.parametrize("touch_hits, no_touch_hits, verdict", [
+    ((2, 1), (1, 0), "not shown (within noise"),  # 3 vs 1 of 100: what the 64 x 64 CPU run measured
+    ((12, 10), (3, 2), "met"),
+    ((1, 0), (6, 5), "**missed**"),
+    ((0, 0), (0, 0), "not shown (both 0"),
+])
+def test_side_by_side_touch_target_is_met_only_beyond_noise(touch_hits, no_touch_hits, verdict):
+    """"Touch helps" claims a gain: a higher mean success is not enough, the pooled episodes must show it
+    (one-sided Fisher p < 0.05); a loss is a miss only on the same test."""
+    import side_by_side
+
+    methods = dict(side_by_side.TOUCH_METHODS)
+    seeds = [0, 1]
+    hits = {"vision_tactile": touch_hits, "vision_only": no_touch_hits}
+    evaluated = {(name, "1 NFE", s): {"success": hits[name][i] / 50, "n_episodes": 50}
+                 for name in methods for i, s in enumerate(seeds)}
+    lines = side_by_side.target_lines(methods, {}, evaluated, {}, seeds, ["success"])
+    targets = [line for line in lines if line.startswith("- ")]
+    assert len(targets) == 1 and targets[0].startswith(f"- {verdict}"), targets
+    assert f"({sum(touch_hits)}/100 vs {sum(no_touch_hits)}/100 episodes, one-sided Fisher p" in targets[0]
+
+
+def test_one_sided_fisher_p_is_the_hypergeometric_tail():
+    """Worked by hand: 2 of 2 against 0 of 2 pools 2 successes; a takes both in 1 of the C(4, 2) = 6 ways.
+    The test is one-sided (a's gain), so swapping the sides gives the other tail, and bad counts are refused."""
+    from report import one_sided_fisher_p
+
+    assert one_sided_fisher_p(2, 2, 0, 2) == pytest.approx(1 / 6)
+    assert one_sided_fisher_p(0, 2, 2, 2) == pytest.approx(1.0)
+    assert one_sided_fisher_p(1, 2, 1, 2) == pytest.approx(5 / 6)  # P(a gets 1 or 2 of the 2 pooled)
+    with pytest.raises(ValueError, match=r"successes_b must be in \[0, episodes_b=3\], got 4"):
+        one_sided_fisher_p(1, 2, 4, 3)
 
 
 def test_side_by_side_pusht_metrics_and_every_task_plots_one_of_its_metrics():
