@@ -2,8 +2,11 @@
 and seed of the touch suite), roll out msci_tactile_place episodes and count the stages each reached:
 both pads on the box, the box held 2 cm above the table, the box resting within 10 mm and within 5 mm (the success
 tolerance) of a target's centre, and success; plus the final placement error of the episodes that lifted
-the box. `lerobot-eval` reports success alone, which cannot tell "never grasps the box" from "puts it
-down a few mm off", and only the second is what touch can fix.
+the box, and how far from the box the hand was when it first came down to the box's height (the reach
+error: a policy that has not learnt to find the box in the camera image misses it there). `lerobot-eval`
+reports success alone, which cannot tell "never grasps the box" from "puts it down a few mm off", and only
+the second is what touch can fix. The scripted expert's episodes on the same env seeds are the reference
+row (it reads the box's pose from the simulator).
 
     python benchmarks/tactile_place_stages.py --work-dir outputs/side_by_side/tactile_place --episodes 20
     python benchmarks/tactile_place_stages.py --work-dir <smoke work dir> --smoke    # 1 short episode each
@@ -33,6 +36,7 @@ from tqdm import tqdm
 from lerobot_policy_msci import MsciPolicy
 from lerobot_policy_msci.envs.configs import MsciTactilePlaceEnvConfig
 from lerobot_policy_msci.envs.tactile_place import MsciTactilePlaceEnv
+from lerobot_policy_msci.envs.tactile_place_expert import TactilePlaceExpert
 
 sys.path.insert(0, str(Path(__file__).parent))
 from report import grouped_bar_chart, header_lines, write_results  # noqa: E402
@@ -43,21 +47,28 @@ TACTILE_PLACE_FEATURES = frozenset(MsciTactilePlaceEnvConfig().features_map.valu
 LIFT_M = 0.02
 NEAR_M = 0.010
 STAGES = ("grasped", "lifted", "within_10mm", "within_5mm", "success")
+EPISODE_KEYS = frozenset({"seed", *STAGES, "final_error_mm", "reach_error_x_mm", "reach_error_y_mm"})
+EXPERT_ROW = "scripted expert (privileged)"
 
 
 class EpisodeStages:
-    """The stages one episode has reached so far, updated after each env step, and the box's distance to
-    the nearest target where the episode ended (max over x and y, as the success test measures it)."""
+    """The stages one episode has reached so far, updated after each env step; the box's distance to the
+    nearest target where the episode ended (max over x and y, as the success test measures it); and the
+    hand's |x|, |y| distance from the box the first time the hand's centre came down to the box's top."""
 
     def __init__(self):
         self.reached = dict.fromkeys(STAGES, False)
         self.final_error_m = float("nan")
+        self.reach_error_m: np.ndarray | None = None
         self.done = False
 
     def update(self, env: MsciTactilePlaceEnv, terminated: bool) -> None:
         if self.done:
             return
         position, _ = env.box_pose()
+        hand = env.hand_position()
+        if self.reach_error_m is None and hand[2] <= 2 * env.box_half_size[2]:
+            self.reach_error_m = np.abs(hand[:2] - position[:2])
         touching = [bool(env.tactile(name)[0].sum() > 1e-3) for name in ("tactile_left", "tactile_right")]
         bottom = position[2] - env.box_half_size[2]
         reached = self.reached
@@ -72,7 +83,9 @@ class EpisodeStages:
         self.done = bool(terminated)
 
     def as_dict(self) -> dict:
-        return {**self.reached, "final_error_mm": 1000 * self.final_error_m}
+        reach = [None, None] if self.reach_error_m is None else [float(1000 * e) for e in self.reach_error_m]
+        return {**self.reached, "final_error_mm": 1000 * self.final_error_m, "reach_error_x_mm": reach[0],
+                "reach_error_y_mm": reach[1]}
 
 
 def rollout(checkpoint: Path, seeds: list[int], episode_length: int) -> list[dict]:
@@ -106,6 +119,22 @@ def rollout(checkpoint: Path, seeds: list[int], episode_length: int) -> list[dic
     for env in envs:
         env.close()
     return [{"seed": seed, **s.as_dict()} for seed, s in zip(seeds, stages, strict=True)]
+
+
+def expert_rollout(seeds: list[int], episode_length: int) -> list[dict]:
+    """The scripted expert's episodes on the same env seeds (its own draws seeded by each env seed)."""
+    episodes = []
+    for seed in seeds:
+        env = MsciTactilePlaceEnv()
+        env.reset(seed=seed)
+        expert, stages = TactilePlaceExpert(np.random.default_rng(seed)), EpisodeStages()
+        for _ in range(episode_length):
+            stages.update(env, env.step(expert.act(env))[2])
+            if stages.done:
+                break
+        env.close()
+        episodes.append({"seed": seed, **stages.as_dict()})
+    return episodes
 
 
 def checkpoints(work: Path) -> dict[str, dict[int, Path]]:
@@ -147,8 +176,10 @@ def main(argv: list[str] | None = None) -> int:
                 # the checkpoints that are new.
                 done = checkpoint.parents[2] / (f"stages_{args.episodes}x{args.episode_length}_from{seeds[0]}"
                                                 f"_batch{args.batch_size}.json")
-                if done.is_file():
-                    episodes = json.loads(done.read_text())
+                cached = json.loads(done.read_text()) if done.is_file() else []
+                # An earlier version's file (other per-episode numbers) is rolled out again.
+                if cached and all(e.keys() == EPISODE_KEYS for e in cached):
+                    episodes = cached
                     bar.update(len(batches))
                 else:
                     episodes = []
@@ -157,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
                         bar.update()
                     done.write_text(json.dumps(episodes))
                 raw.setdefault(method, {})[train_seed] = episodes
+    raw[EXPERT_ROW] = {0: expert_rollout(seeds, args.episode_length)}
 
     def rate(episodes: list[dict], stage: str) -> float:
         return sum(e[stage] for e in episodes) / len(episodes)
@@ -167,8 +199,12 @@ def main(argv: list[str] | None = None) -> int:
         plotted[method] = {stage: statistics.fmean(values) for stage, values in per_seed.items()}
         lifted_errors = [e["final_error_mm"] for eps in by_seed.values() for e in eps if e["lifted"]]
         median_error = f"{statistics.median(lifted_errors):.1f}" if lifted_errors else "n/a (none lifted)"
+        came_down = [e for eps in by_seed.values() for e in eps if e["reach_error_x_mm"] is not None]
+        reach = (" / ".join(f"{statistics.median(e[f'reach_error_{axis}_mm'] for e in came_down):.1f}" for axis in "xy")
+                 + f" ({len(came_down)})") if came_down else "n/a (never came down)"
         cells = [" ".join(f"{v:.2f}" for v in per_seed[stage]) for stage in STAGES]
-        rows.append(f"| {method} | {len(by_seed)} | " + " | ".join(cells) + f" | {median_error} |")
+        seeds_cell = "-" if method == EXPERT_ROW else len(by_seed)
+        rows.append(f"| {method} | {seeds_cell} | " + " | ".join(cells) + f" | {median_error} | {reach} |")
     out = args.out or RESULTS / ("tactile_place_stages" + ("_smoke" if args.smoke else "") + ".md")
     command = "python benchmarks/tactile_place_stages.py " + shlex.join(argv if argv is not None else sys.argv[1:])
     lines = header_lines("Tactile place: the stages learned policies reach", args.smoke, command, [
@@ -178,11 +214,15 @@ def main(argv: list[str] | None = None) -> int:
     ]) + [
         "Rate of episodes that reached each stage, one value per training seed (in seed order). Lifted: the",
         f"box held between both pads with its bottom {LIFT_M * 100:.0f} cm above the table. Within 10 / 5 mm: after",
-        "lifting, the box rested released with its centre that close to a target's (max over x and y). The last",
-        "column is the median final error over all seeds' episodes that lifted the box.",
+        "lifting, the box rested released with its centre that close to a target's (max over x and y). The placement",
+        "error column is the median final error over all seeds' episodes that lifted the box. Reach error: the",
+        "hand's |x| and |y| distance from the box when its centre first came down to the box's top, median over",
+        "the episodes that came down (their number in brackets); the expert grasps at a random offset of up to",
+        "+-12 mm along x on purpose, and the box's half-width along y is 12-20 mm.",
         "",
-        "| method | seeds | " + " | ".join(STAGES) + " | final error when lifted, median (mm) |",
-        "|---|---|" + "---|" * (len(STAGES) + 1),
+        "| method | seeds | " + " | ".join(STAGES)
+        + " | final error when lifted, median (mm) | reach error x / y, median (mm) |",
+        "|---|---|" + "---|" * (len(STAGES) + 2),
         *rows,
         "",
         f"Plot: `{out.with_suffix('').name}.png` (mean over the seeds).",

@@ -140,9 +140,17 @@ def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_imag
 
     stages_out = tmp_path / "stages.md"
     assert tactile_place_stages.main(["--work-dir", str(tmp_path / "work"), "--smoke", "--out", str(stages_out)]) == 0
-    assert "| vision_tactile | 1 |" in stages_out.read_text() and "| vision_only | 1 |" in stages_out.read_text()
+    stages_text = stages_out.read_text()
+    assert "| vision_tactile | 1 |" in stages_text and "| vision_only | 1 |" in stages_text
+    assert "| scripted expert (privileged) | - |" in stages_text
     episodes = json.loads(stages_out.with_suffix(".json").read_text())["episodes"]
     assert {len(by_seed["0"]) for by_seed in episodes.values()} == {1}
+    assert set(episodes) == {"vision_tactile", "vision_only", "scripted expert (privileged)"}
+    # A cached rollout of an earlier version (without the reach error) is rolled out again, not reused.
+    cached = next((tmp_path / "work" / "train" / "vision_only" / "seed0").glob("stages_*.json"))
+    cached.write_text(json.dumps([{"seed": 200000, "success": True}]))
+    assert tactile_place_stages.main(["--work-dir", str(tmp_path / "work"), "--smoke", "--out", str(stages_out)]) == 0
+    assert "reach_error_x_mm" in json.loads(cached.read_text())[0]
     assert stages_out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -167,6 +175,9 @@ def test_tactile_place_stages_of_expert_episodes(senses_in_hand_offset):
             break
     got = stages.as_dict()
     assert got["grasped"] and got["lifted"]
+    # The expert comes down over the box at its chosen offset along the fingers, centred across them.
+    assert got["reach_error_x_mm"] == pytest.approx(1000 * abs(expert.grasp_offset), abs=3)
+    assert got["reach_error_y_mm"] < 3
     if senses_in_hand_offset:
         assert got["within_10mm"] and got["within_5mm"] and got["success"] and got["final_error_mm"] < 1
     else:
@@ -176,6 +187,7 @@ def test_tactile_place_stages_of_expert_episodes(senses_in_hand_offset):
     for _ in range(20):
         idle.update(env, env.step(HOME)[2])
     assert not any(idle.as_dict()[stage] for stage in STAGES)
+    assert idle.as_dict()["reach_error_x_mm"] is None  # the hand never came down
     env.close()
 
 
