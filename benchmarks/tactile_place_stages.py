@@ -12,7 +12,8 @@ row (it reads the box's pose from the simulator).
     python benchmarks/tactile_place_stages.py --work-dir <smoke work dir> --smoke    # 1 short episode each
 
 The rollout is `lerobot-eval`'s: `preprocess_observation`, the checkpoint's pre- and post-processors and
-`select_action`, every episode of a batch in lockstep, on the CPU. Each checkpoint's episodes are kept in its
+`select_action`, every episode of a batch in lockstep, on the CPU, with torch seeded by the batch's first env
+seed (the prior's noise), so a rerun gives the same episodes. Each checkpoint's episodes are kept in its
 run's dir, so a rerun (after more runs finished) rolls out only the new checkpoints. Writes
 `benchmarks/results/tactile_place_stages.md`, the raw per-episode numbers as JSON and a PNG of the stage
 rates per method.
@@ -102,6 +103,7 @@ def rollout(checkpoint: Path, seeds: list[int], episode_length: int) -> list[dic
     envs = [MsciTactilePlaceEnv(**camera) for _ in seeds]
     observations = [env.reset(seed=seed)[0] for env, seed in zip(envs, seeds, strict=True)]
     policy.reset()
+    torch.manual_seed(seeds[0])  # the prior's noise, as lerobot-eval's --seed does: a rerun gives the same episodes
     stages = [EpisodeStages() for _ in envs]
     for _ in range(episode_length):
         batch = preprocess_observation({

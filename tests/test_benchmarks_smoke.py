@@ -151,6 +151,12 @@ def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_imag
     cached.write_text(json.dumps([{"seed": 200000, "success": True}]))
     assert tactile_place_stages.main(["--work-dir", str(tmp_path / "work"), "--smoke", "--out", str(stages_out)]) == 0
     assert "reach_error_x_mm" in json.loads(cached.read_text())[0]
+    # The prior's noise is seeded by the batch's first env seed, so a rerun gives the same episodes.
+    import torch
+
+    torch.manual_seed(1)
+    tactile_place_stages.rollout(cached.parent / "checkpoints" / "last" / "pretrained_model", [200003], 2)
+    assert torch.initial_seed() == 200003
     assert stages_out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
