@@ -102,7 +102,8 @@ def log_dodged_xs(series_xs: Sequence[Sequence[float]]) -> list[list[float]]:
 
 
 def line_chart(series: Mapping[str, tuple[Sequence[float], Sequence[float], Sequence[float]]], xlabel: str,
-               ylabel: str, title: str, path: Path, log_x: bool = False, ylim: tuple[float, float] | None = None) -> None:
+               ylabel: str, title: str, path: Path, log_x: bool = False, ylim: tuple[float, float] | None = None,
+               log_y: bool = False) -> None:
     """``series`` maps a label to (xs, means, stds); each series has x values of its own. On a log x axis
     points that several series share an x at are dodged sideways by a few percent (``log_dodged_xs``);
     the ticks stay at the true x."""
@@ -116,6 +117,8 @@ def line_chart(series: Mapping[str, tuple[Sequence[float], Sequence[float], Sequ
     if log_x:
         ax.set_xscale("log")
         ax.set_xticks(all_xs, [str(x) for x in all_xs])
+    if log_y:
+        ax.set_yscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     if ylim:

@@ -151,6 +151,16 @@ def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_imag
     cached.write_text(json.dumps([{"seed": 200000, "success": True}]))
     assert tactile_place_stages.main(["--work-dir", str(tmp_path / "work"), "--smoke", "--out", str(stages_out)]) == 0
     assert "reach_error_x_mm" in json.loads(cached.read_text())[0]
+    import vision_sensitivity
+
+    sensitivity_out = tmp_path / "sensitivity.md"
+    assert vision_sensitivity.main(["--work-dir", str(tmp_path / "work"), "--episodes", "3",
+                                    "--out", str(sensitivity_out)]) == 0
+    rows = json.loads(sensitivity_out.with_suffix(".json").read_text())["rows"]
+    assert set(rows) == {"fresh ResNet-18 / scripted expert", "vision_tactile seed 0", "vision_only seed 0"}
+    assert all(set(row["spreads"]) == set(vision_sensitivity.STAGES) for row in rows.values())
+    assert rows["fresh ResNet-18 / scripted expert"]["spread_x_mm"] > 1  # the expert moves toward each box
+    assert sensitivity_out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # The prior's noise is seeded by the batch's first env seed, so a rerun gives the same episodes.
     import torch
 
@@ -274,6 +284,25 @@ def test_side_by_side_touch_target_is_met_only_beyond_noise(touch_hits, no_touch
     targets = [line for line in lines if line.startswith("- ")]
     assert len(targets) == 1 and targets[0].startswith(f"- {verdict}"), targets
     assert f"({sum(touch_hits)}/100 vs {sum(no_touch_hits)}/100 episodes, one-sided Fisher p" in targets[0]
+
+
+def test_vision_sensitivity_measures():
+    """Relative spread: 0 when every episode gives the same activations, std / mean |x| otherwise; the chunk
+    columns: an action that follows the box at half its offset has half its spread and correlation 1, a
+    constant one has none (correlation undefined: None, not a number)."""
+    import numpy as np
+    import torch
+    from vision_sensitivity import chunk_sensitivity, relative_spread
+
+    assert relative_spread(torch.ones(5, 2, 3)) == 0.0
+    two = torch.tensor([[1.0, 3.0], [3.0, 1.0]])  # per unit: std sqrt(2), mean |x| 2
+    assert relative_spread(two) == pytest.approx(2 ** 0.5 / 2)
+    boxes = np.array([[0.01, -0.02], [0.03, 0.0], [-0.02, 0.02]])
+    follows = chunk_sensitivity(boxes / 2, boxes)
+    assert follows["spread_x_mm"] == pytest.approx(1000 * boxes[:, 0].std() / 2)
+    assert follows["corr_x"] == pytest.approx(1.0) and follows["corr_y"] == pytest.approx(1.0)
+    blind = chunk_sensitivity(np.zeros((3, 2)), boxes)
+    assert blind["spread_x_mm"] == 0.0 and blind["corr_x"] is None
 
 
 def test_one_sided_fisher_p_is_the_hypergeometric_tail():
