@@ -193,6 +193,7 @@ class Task:
     env_args: tuple[str, ...]
     headline: str  # the metric on the success-vs-NFE plot
     episode_length: int
+    lr: float = 5e-4  # --lr's default for the task
 
 
 # Sync envs: 2 cores gain nothing from 10 worker processes. Small renders: lerobot-eval always renders 10
@@ -212,8 +213,10 @@ TASKS = {
     "pusht": Task(("--task", "pusht", "--obs-type", "environment_state_agent_pos"),
                   ("--env.type=pusht", "--env.obs_type=environment_state_agent_pos", "--eval.use_async_envs=false"),
                   "max_coverage", 300),
+    # lr 1e-4 (msci's default): at 5e-4 the camera's ResNet-18, trained from scratch, maps every image to the
+    # same features within 250 steps and never recovers (benchmarks/results/vision_sensitivity.md).
     "tactile_place": Task(("--task", "tactile_place"), ("--env.type=msci_tactile_place", "--eval.use_async_envs=false"),
-                          "success", 200),
+                          "success", 200, lr=1e-4),
 }
 
 
@@ -525,7 +528,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=4000)
     parser.add_argument("--batch-size", type=int, default=64)
-    parser.add_argument("--lr", type=float, default=5e-4)
+    parser.add_argument("--lr", type=float, default=None,
+                        help="peak learning rate; default: the task's (5e-4 for the state-only tasks, 1e-4 for "
+                             "tactile_place, whose from-scratch ResNet-18s collapse at 5e-4)")
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--demo-episodes", type=int, default=40, help="expert episodes (failed ones are dropped)")
     parser.add_argument("--eval-episodes", type=int, default=50)
@@ -552,7 +557,8 @@ def main(argv: list[str] | None = None) -> int:
 
     methods = SUITES[args.suite]
     budget = Budget(args.steps, args.batch_size, args.eval_episodes, args.eval_batch_size, args.demo_episodes,
-                    args.latency_chunks, args.lr, args.warmup, extra_train_args=tuple(args.train_arg),
+                    args.latency_chunks, TASKS[args.task].lr if args.lr is None else args.lr, args.warmup,
+                    extra_train_args=tuple(args.train_arg),
                     device=args.device, num_workers=args.num_workers, observation_size=args.observation_size)
     if args.observation_size is not None and args.task != "tactile_place":
         raise SystemExit(f"--observation-size is for --task tactile_place (its front camera), not {args.task!r}")

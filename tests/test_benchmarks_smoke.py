@@ -286,6 +286,28 @@ def test_side_by_side_touch_target_is_met_only_beyond_noise(touch_hits, no_touch
     assert f"({sum(touch_hits)}/100 vs {sum(no_touch_hits)}/100 episodes, one-sided Fisher p" in targets[0]
 
 
+@pytest.mark.parametrize("task, lr_args, lr", [
+    ("tactile_place", [], 1e-4),  # its from-scratch ResNet-18s collapse at the state-only tasks' 5e-4
+    ("pusht", [], 5e-4),
+    ("kitchen_one_subtask", [], 5e-4),
+    ("tactile_place", ["--lr", "3e-4"], 3e-4),  # an explicit --lr wins
+])
+def test_side_by_side_learning_rate_defaults_to_the_tasks(task, lr_args, lr, tmp_path, monkeypatch):
+    import side_by_side
+
+    class Recorded(Exception):
+        pass
+
+    def record_demos(task, work, budget):
+        raise Recorded(budget)
+
+    monkeypatch.setattr(side_by_side, "record_demos", record_demos)
+    with pytest.raises(Recorded) as recorded:
+        side_by_side.main(["--task", task, "--suite", "baselines" if task != "tactile_place" else "touch",
+                           "--work-dir", str(tmp_path), *lr_args])
+    assert recorded.value.args[0].lr == lr
+
+
 def test_vision_sensitivity_measures():
     """Relative spread: 0 when every episode gives the same activations, std / mean |x| otherwise; the chunk
     columns: an action that follows the box at half its offset has half its spread and correlation 1, a
