@@ -89,6 +89,16 @@ class EpisodeStages:
                 "reach_error_y_mm": reach[1]}
 
 
+def observation_batch(observations: list[dict]) -> dict:
+    """One observation per env, batched as lerobot-eval batches its vector env's (before the preprocessor)."""
+    batch = preprocess_observation({
+        "agent_pos": np.stack([o["agent_pos"] for o in observations]),
+        "pixels": {k: np.stack([o["pixels"][k] for o in observations]) for k in observations[0]["pixels"]},
+    })
+    batch["task"] = [MsciTactilePlaceEnv.task_description] * len(observations)
+    return batch
+
+
 def rollout(checkpoint: Path, seeds: list[int], episode_length: int) -> list[dict]:
     """One batch of episodes, one per env seed, in lockstep; each episode's ``EpisodeStages``."""
     policy = MsciPolicy.from_pretrained(checkpoint).eval()
@@ -106,13 +116,8 @@ def rollout(checkpoint: Path, seeds: list[int], episode_length: int) -> list[dic
     torch.manual_seed(seeds[0])  # the prior's noise, as lerobot-eval's --seed does: a rerun gives the same episodes
     stages = [EpisodeStages() for _ in envs]
     for _ in range(episode_length):
-        batch = preprocess_observation({
-            "agent_pos": np.stack([o["agent_pos"] for o in observations]),
-            "pixels": {k: np.stack([o["pixels"][k] for o in observations]) for k in observations[0]["pixels"]},
-        })
-        batch["task"] = [env.task_description for env in envs]
         with torch.inference_mode():
-            actions = postprocessor(policy.select_action(preprocessor(batch))).numpy()
+            actions = postprocessor(policy.select_action(preprocessor(observation_batch(observations)))).numpy()
         for i, env in enumerate(envs):
             observations[i], _, terminated, _, _ = env.step(actions[i])
             stages[i].update(env, terminated)

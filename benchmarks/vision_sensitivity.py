@@ -26,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from lerobot.envs.utils import preprocess_observation
 from lerobot.policies.factory import make_pre_post_processors
 from torch import Tensor
 
@@ -37,7 +36,7 @@ from lerobot_policy_msci.envs.tactile_place_expert import TactilePlaceExpert
 
 sys.path.insert(0, str(Path(__file__).parent))
 from report import header_lines, line_chart, write_results  # noqa: E402
-from tactile_place_stages import checkpoints  # noqa: E402
+from tactile_place_stages import checkpoints, observation_batch  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
 CAMERA = "observation.images.front"
@@ -101,12 +100,7 @@ def measure(checkpoint: Path, seeds: list[int]) -> tuple[dict, dict]:
     size = tuple(config.input_features[CAMERA].shape[1:])
     preprocessor, postprocessor = make_pre_post_processors(config, pretrained_path=str(checkpoint))
     observations, boxes, expert_actions = reset_observations(seeds, size, config.n_action_steps)
-    batch = preprocess_observation({
-        "agent_pos": np.stack([o["agent_pos"] for o in observations]),
-        "pixels": {k: np.stack([o["pixels"][k] for o in observations]) for k in observations[0]["pixels"]},
-    })
-    batch["task"] = [MsciTactilePlaceEnv.task_description] * len(seeds)
-    batch = preprocessor(batch)
+    batch = preprocessor(observation_batch(observations))
     images = batch[CAMERA]  # normalised as the policy sees them
     noise = torch.randn((1, config.horizon, config.action_feature.shape[0]),
                         generator=torch.Generator().manual_seed(0)).expand(len(seeds), -1, -1)
