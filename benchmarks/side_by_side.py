@@ -214,7 +214,7 @@ TASKS = {
                   ("--env.type=pusht", "--env.obs_type=environment_state_agent_pos", "--eval.use_async_envs=false"),
                   "max_coverage", 300),
     # lr 1e-4 (msci's default): at 5e-4 the camera's ResNet-18, trained from scratch, maps every image to the
-    # same features within 250 steps and never recovers (benchmarks/results/vision_sensitivity.md).
+    # same features within 250 steps and never recovers (benchmarks/results/vision_sensitivity_lr.md).
     "tactile_place": Task(("--task", "tactile_place"), ("--env.type=msci_tactile_place", "--eval.use_async_envs=false"),
                           "success", 200, lr=1e-4),
 }
@@ -530,7 +530,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--lr", type=float, default=None,
                         help="peak learning rate; default: the task's (5e-4 for the state-only tasks, 1e-4 for "
-                             "tactile_place, whose from-scratch ResNet-18s collapse at 5e-4)")
+                             "tactile_place, whose from-scratch camera ResNet-18 collapses at 5e-4)")
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--demo-episodes", type=int, default=40, help="expert episodes (failed ones are dropped)")
     parser.add_argument("--eval-episodes", type=int, default=50)

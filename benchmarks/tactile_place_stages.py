@@ -130,17 +130,16 @@ def rollout(checkpoint: Path, seeds: list[int], episode_length: int) -> list[dic
 
 def expert_rollout(seeds: list[int], episode_length: int) -> list[dict]:
     """The scripted expert's episodes on the same env seeds (its own draws seeded by each env seed)."""
-    episodes = []
+    env, episodes = MsciTactilePlaceEnv(), []
     for seed in seeds:
-        env = MsciTactilePlaceEnv()
         env.reset(seed=seed)
         expert, stages = TactilePlaceExpert(np.random.default_rng(seed)), EpisodeStages()
         for _ in range(episode_length):
             stages.update(env, env.step(expert.act(env))[2])
             if stages.done:
                 break
-        env.close()
         episodes.append({"seed": seed, **stages.as_dict()})
+    env.close()
     return episodes
 
 

@@ -29,7 +29,7 @@ import torch
 from lerobot.policies.factory import make_pre_post_processors
 from torch import Tensor
 
-from lerobot_policy_msci import MsciPolicy
+from lerobot_policy_msci import MsciConfig, MsciPolicy
 from lerobot_policy_msci.encoders import ImageEncoder
 from lerobot_policy_msci.envs.tactile_place import MsciTactilePlaceEnv
 from lerobot_policy_msci.envs.tactile_place_expert import TactilePlaceExpert
@@ -91,29 +91,27 @@ def chunk_sensitivity(moves: np.ndarray, boxes: np.ndarray) -> dict[str, float |
     return result
 
 
-def measure(checkpoint: Path, seeds: list[int]) -> tuple[dict, dict]:
-    """(the checkpoint's row, the fresh ResNet-18's row) on the reset observations of ``seeds``."""
+def measure(checkpoint: Path, observations: list[dict], boxes: np.ndarray) -> tuple[dict, Tensor]:
+    """The checkpoint's row on ``observations``, and their camera images normalised as it sees them."""
     policy = MsciPolicy.from_pretrained(checkpoint).eval()
     config = policy.config
-    if CAMERA not in config.input_features:
-        raise SystemExit(f"{checkpoint}: no {CAMERA} input (inputs {sorted(config.input_features)})")
-    size = tuple(config.input_features[CAMERA].shape[1:])
     preprocessor, postprocessor = make_pre_post_processors(config, pretrained_path=str(checkpoint))
-    observations, boxes, expert_actions = reset_observations(seeds, size, config.n_action_steps)
     batch = preprocessor(observation_batch(observations))
-    images = batch[CAMERA]  # normalised as the policy sees them
     noise = torch.randn((1, config.horizon, config.action_feature.shape[0]),
-                        generator=torch.Generator().manual_seed(0)).expand(len(seeds), -1, -1)
+                        generator=torch.Generator().manual_seed(0)).expand(len(observations), -1, -1)
     policy.reset()
     with torch.inference_mode():
         chunk = postprocessor(policy.predict_action_chunk(batch, noise=noise.clone())).numpy()
-    torch.manual_seed(0)
-    fresh = ImageEncoder(3, config.obs_token_dim, config.spatial_softmax_num_keypoints, config.use_group_norm,
-                         None, config.crop_shape, config.crop_is_random).eval()
     trained = policy.model.obs_encoder.image_encoders["vision"]
-    row = {"spreads": stage_spreads(trained, images), **chunk_sensitivity(chunk[:, -1, :2], boxes)}
-    reference = {"spreads": stage_spreads(fresh, images), **chunk_sensitivity(expert_actions, boxes)}
-    return row, reference
+    return {"spreads": stage_spreads(trained, batch[CAMERA]), **chunk_sensitivity(chunk[:, -1, :2], boxes)}, \
+        batch[CAMERA]
+
+
+def scene_setting(name: str, config: MsciConfig) -> tuple[tuple[int, int], int]:
+    """The camera (H, W) and chunk length the reset scenes and the expert's reference are made for."""
+    if CAMERA not in config.input_features:
+        raise SystemExit(f"{name}: no {CAMERA} input (inputs {sorted(config.input_features)})")
+    return tuple(config.input_features[CAMERA].shape[1:]), config.n_action_steps
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -134,9 +132,21 @@ def main(argv: list[str] | None = None) -> int:
     else:
         runs = {str(path): path for path in args.checkpoint}
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
-    rows, reference = {}, None
+    configs = {name: MsciConfig.from_pretrained(path) for name, path in runs.items()}
+    # One set of scenes and one reference row for all: checkpoints that need others are measured apart.
+    settings = {name: scene_setting(name, config) for name, config in configs.items()}
+    if len(set(settings.values())) > 1:
+        raise SystemExit(f"camera (H, W) and n_action_steps differ between checkpoints: {settings}; "
+                         "measure them in separate invocations")
+    observations, boxes, expert_actions = reset_observations(seeds, *next(iter(settings.values())))
+    rows, images = {}, None
     for name, path in runs.items():
-        rows[name], reference = measure(path, seeds)
+        rows[name], images = measure(path, observations, boxes)
+    config = next(iter(configs.values()))
+    torch.manual_seed(0)
+    fresh = ImageEncoder(3, config.obs_token_dim, config.spatial_softmax_num_keypoints, config.use_group_norm,
+                         None, config.crop_shape, config.crop_is_random).eval()
+    reference = {"spreads": stage_spreads(fresh, images), **chunk_sensitivity(expert_actions, boxes)}
     rows = {"fresh ResNet-18 / scripted expert": reference, **rows}
 
     def cells(row: dict) -> str:
