@@ -132,6 +132,18 @@ class MsciConfig(PreTrainedConfig):
         on_nonfinite_batch: What a training batch with NaN or inf (or non-finite losses) does: "raise" stops
             training with the feature named; "skip" returns a zero loss and leaves the AGA state and step
             counter untouched (LeRobot still steps the optimizer, so AdamW's momentum moves the weights).
+
+        optimizer_lr: Peak learning rate of AdamW (the paper's 1e-4). At 5e-4 the camera ResNet-18 of the
+            tactile-place policies collapsed within 250 steps (its features stopped depending on the image;
+            benchmarks/results/vision_sensitivity_lr.md), while 1e-4 kept it.
+        optimizer_lr_backbone: Peak learning rate of the ResNet-18 trunks (vision and tactile), as ACT's
+            option of the same name, so that the rest of the network can learn faster than the image
+            trunks; None gives them optimizer_lr. Only used with lerobot-train's policy training preset
+            (the default), which builds the optimizer from `get_optim_params`.
+        optimizer_betas, optimizer_eps, optimizer_weight_decay: The other AdamW settings.
+        optimizer_grad_clip_norm: lerobot-train clips the gradient's total norm to this.
+        scheduler_warmup_steps: Linear warm-up steps of the cosine learning-rate schedule; it scales every
+            parameter group's learning rate alike.
     """
 
     # Inputs / output structure.
@@ -203,6 +215,7 @@ class MsciConfig(PreTrainedConfig):
 
     # Training presets: AdamW at the paper's learning rate, cosine with warm-up.
     optimizer_lr: float = 1e-4
+    optimizer_lr_backbone: float | None = None
     optimizer_betas: tuple[float, float] = (0.95, 0.999)
     optimizer_eps: float = 1e-8
     optimizer_weight_decay: float = 1e-6
@@ -282,6 +295,12 @@ class MsciConfig(PreTrainedConfig):
         _require(self.num_inference_steps >= 1, "num_inference_steps", ">= 1", self.num_inference_steps)
         _require(self.on_nonfinite_batch in ("raise", "skip"), "on_nonfinite_batch", 'one of ["raise", "skip"]',
                  self.on_nonfinite_batch)
+
+        _require(self.optimizer_lr > 0.0, "optimizer_lr", "> 0", self.optimizer_lr)
+        _require(self.optimizer_lr_backbone is None or self.optimizer_lr_backbone > 0.0, "optimizer_lr_backbone",
+                 "> 0, or None for optimizer_lr", self.optimizer_lr_backbone)
+        _require(self.optimizer_grad_clip_norm > 0.0, "optimizer_grad_clip_norm", "> 0", self.optimizer_grad_clip_norm)
+        _require(self.scheduler_warmup_steps >= 0, "scheduler_warmup_steps", ">= 0", self.scheduler_warmup_steps)
 
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(

@@ -157,6 +157,10 @@ class ObservationEncoder(nn.Module):
         self.final_norm = nn.LayerNorm(token_dim)
         self.output_dim = token_dim
 
+    def backbone_parameters(self) -> list[nn.Parameter]:
+        """The parameters of the ResNet-18 trunks (every modality), for a learning rate of their own."""
+        return [p for encoder in self.image_encoders.values() for p in encoder.trunk.parameters()]
+
     def forward(self, observations: Mapping[str, Tensor]) -> Tensor:
         """``observations[key]`` is (B, n_obs_steps, dim) for states and (B, n_obs_steps, C, H, W)
         for images. Returns (B, token_dim)."""

@@ -103,8 +103,21 @@ class MsciPolicy(PreTrainedPolicy):
     def observation_keys(self) -> list[str]:
         return list(self.config.state_features) + list(self.config.image_features)
 
-    def get_optim_params(self) -> list[nn.Parameter]:
+    def trainable_parameters(self) -> list[nn.Parameter]:
         return [p for p in self.parameters() if p.requires_grad]
+
+    def get_optim_params(self) -> list[dict]:
+        """lerobot-train's parameter groups: the ResNet-18 trunks, with `optimizer_lr_backbone` when it is
+        set, and everything else (at the optimizer's lr)."""
+        backbone_ids = {id(p) for p in self.model.obs_encoder.backbone_parameters()}
+        trainable = self.trainable_parameters()
+        groups = [{"params": [p for p in trainable if id(p) not in backbone_ids]}]
+        backbone = [p for p in trainable if id(p) in backbone_ids]
+        if backbone:
+            groups.append({"params": backbone})
+            if self.config.optimizer_lr_backbone is not None:
+                groups[-1]["lr"] = self.config.optimizer_lr_backbone
+        return groups
 
     def reset(self):
         """Clear the observation history and the action queue; call on every env reset."""
@@ -232,7 +245,7 @@ class MsciPolicy(PreTrainedPolicy):
         if self.config.training_objective == "msci":
             info["consistency_steps"] = float(step_count)
         if self.aga is not None and training:
-            loss, aga_stats = self.aga(losses["loss_fm"], losses["loss_mc"], self.get_optim_params())
+            loss, aga_stats = self.aga(losses["loss_fm"], losses["loss_mc"], self.trainable_parameters())
             info.update(aga_stats)
         elif self.config.weight_losses_by_batch_share:
             share = consistency_batch_size(actions.shape[0], self.config.consistency_fraction) / actions.shape[0]
@@ -254,7 +267,7 @@ class MsciPolicy(PreTrainedPolicy):
         (AGA, step counter) untouched."""
         if self.config.on_nonfinite_batch == "raise":
             raise ValueError(f"msci: {problem}. Set --policy.on_nonfinite_batch=skip to skip such batches.")
-        params = self.get_optim_params()
+        params = self.trainable_parameters()
         # Zero gradients for every parameter; LeRobot's loop still calls optimizer.step().
         zero = sum((p * 0.0).sum() for p in params)
         return zero, {"skipped_nonfinite_batch": 1.0}

@@ -1,11 +1,13 @@
 """MsciPolicy behaviour without the CLI: queues, losses, metrics and input errors."""
 
 import math
+from types import SimpleNamespace
 
 import pytest
 import torch
 
 from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.optim.factory import make_optimizer_and_scheduler
 from lerobot_policy_msci import MsciConfig, MsciPolicy
 
 STATE, CAM = "observation.state", "observation.images.cam"
@@ -184,6 +186,30 @@ def test_tactile_images_get_their_own_resnet():
     with pytest.raises(ValueError, match=r"tactile_feature_keys \['observation.images.gelsight'\] are not image"):
         MsciPolicy(MsciConfig(**kw, tactile_feature_keys=["observation.images.gelsight"]))
 
+
+
+@pytest.mark.parametrize("lr_backbone", [None, 2e-5])
+def test_resnet_trunks_get_the_backbone_learning_rate_in_lerobots_optimizer(lr_backbone):
+    inputs = {STATE: PolicyFeature(FeatureType.STATE, (4,)), CAM: PolicyFeature(FeatureType.VISUAL, (3, 32, 32)),
+              "observation.images.tactile": PolicyFeature(FeatureType.VISUAL, (3, 16, 16))}
+    policy = _policy(input_features=inputs, optimizer_lr=3e-4, optimizer_lr_backbone=lr_backbone)
+    cfg = policy.config
+    train_cfg = SimpleNamespace(use_policy_training_preset=True, optimizer=cfg.get_optimizer_preset(),
+                                scheduler=cfg.get_scheduler_preset(), steps=100)
+    optimizer, _ = make_optimizer_and_scheduler(train_cfg, policy)
+    rest, trunks = optimizer.param_groups
+    encoders = policy.model.obs_encoder.image_encoders
+    trunk_ids = {id(p) for modality in ("vision", "tactile") for p in encoders[modality].trunk.parameters()}
+    assert {id(p) for p in trunks["params"]} == trunk_ids
+    assert not trunk_ids & {id(p) for p in rest["params"]}
+    assert len(rest["params"]) + len(trunks["params"]) == len(list(policy.parameters()))
+    assert rest["initial_lr"] == 3e-4
+    assert trunks["initial_lr"] == (3e-4 if lr_backbone is None else lr_backbone)
+
+
+def test_state_only_policy_has_one_parameter_group():
+    groups = _policy(with_image=False, optimizer_lr_backbone=1e-5).get_optim_params()
+    assert len(groups) == 1 and "lr" not in groups[0]
 
 def test_flow_matching_objective_has_one_loss_and_samples_at_step_size_zero():
     policy = _policy(training_objective="flow_matching", use_aga=False)
