@@ -1,6 +1,7 @@
 """The benchmark commands run in a tiny smoke mode and produce their tables (no timing is asserted)."""
 
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -161,6 +162,15 @@ def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_imag
     assert all(set(row["spreads"]) == set(vision_sensitivity.STAGES) for row in rows.values())
     assert rows["fresh ResNet-18 / scripted expert"]["spread_x_mm"] > 1  # the expert moves toward each box
     assert sensitivity_out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # Checkpoints that need other scenes (another chunk length here) are refused, not given the first's.
+    trained = tmp_path / "work" / "train" / "vision_only" / "seed0" / "checkpoints" / "last" / "pretrained_model"
+    other = tmp_path / "other_chunk"
+    shutil.copytree(trained, other)
+    config = json.loads((other / "config.json").read_text())
+    config["n_action_steps"] = 1 if config["n_action_steps"] != 1 else 2
+    (other / "config.json").write_text(json.dumps(config))
+    with pytest.raises(SystemExit, match="n_action_steps differ between checkpoints"):
+        vision_sensitivity.main(["--checkpoint", str(trained), "--checkpoint", str(other), "--episodes", "3"])
     # The prior's noise is seeded by the batch's first env seed, so a rerun gives the same episodes.
     import torch
 
