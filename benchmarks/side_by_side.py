@@ -44,7 +44,11 @@ import torch
 from lerobot.configs.policies import PreTrainedConfig
 from tqdm import tqdm
 
-from lerobot_policy_msci.envs.configs import MsciTactilePlaceEnvConfig
+from lerobot_policy_msci.envs.configs import (
+    TACTILE_PLACE_FRONT_FEATURE,
+    TACTILE_PLACE_TACTILE_FEATURES,
+    MsciTactilePlaceEnvConfig,
+)
 from lerobot_policy_msci.envs.kitchen import SUBTASKS, kitchen_metrics_from_eval_info
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -154,7 +158,6 @@ CONSISTENCY_METHODS = {
     "msci_no_aga_ema": Method((*NO_AGA, "--policy.use_ema_targets=true", "--policy.ema_decay=0.99", *QUARTER),
                               nfe_variants(1), "AGA off, 4-8-2, targets from an EMA of the network (decay 0.99), 1/4"),
 }
-TACTILE_KEYS = ("observation.images.tactile_left", "observation.images.tactile_right")
 # Issue 5's evidence: the same demos with and without the finger pads' force maps, trained with the objective
 # `make demo` trains (the best-scoring one on Kitchen, and one backward pass per step, which image training on
 # a CPU needs).
@@ -162,7 +165,7 @@ DEMO_OBJECTIVE = MEAN_OVER_J
 TOUCH_METHODS = {
     "vision_tactile": Method(DEMO_OBJECTIVE, nfe_variants(1), "front camera + both tactile pads + state; AGA off, "
                              "L_MC averaged over j, 1/8 of the batch"),
-    "vision_only": Method((*DEMO_OBJECTIVE, f"--policy.excluded_observation_features=[{','.join(TACTILE_KEYS)}]"),
+    "vision_only": Method((*DEMO_OBJECTIVE, f"--policy.excluded_observation_features=[{','.join(TACTILE_PLACE_TACTILE_FEATURES)}]"),
                           nfe_variants(1), "front camera + state (the tactile images are excluded); same objective"),
 }
 # The objective `make demo` trains (and the smaller share that scored best) and msci's defaults (the paper's
@@ -317,10 +320,10 @@ def record_demos(task: str, work: Path, budget: Budget) -> Path:
         run_logged([str(BIN / "msci-record-demos"), *record_args(task, budget), "--episodes", str(budget.demo_episodes),
                     "--root", str(root), "--repo-id", f"local/{task}_bench"], work / "record.log", threads=1)
     if task == "tactile_place":
-        recorded = json.loads(info.read_text())["features"]["observation.images.front"]["shape"][:2]
+        recorded = json.loads(info.read_text())["features"][TACTILE_PLACE_FRONT_FEATURE]["shape"][:2]
         expected = [budget.observation_size or MsciTactilePlaceEnvConfig.observation_height] * 2
         if recorded != expected:
-            raise SystemExit(f"{root}: observation.images.front was recorded at height x width {recorded}, this "
+            raise SystemExit(f"{root}: {TACTILE_PLACE_FRONT_FEATURE} was recorded at height x width {recorded}, this "
                              f"invocation asks for {expected} (--observation-size); use another --work-dir")
     return root
 

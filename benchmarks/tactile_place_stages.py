@@ -35,7 +35,7 @@ from lerobot.policies.factory import make_pre_post_processors
 from tqdm import tqdm
 
 from lerobot_policy_msci import MsciPolicy
-from lerobot_policy_msci.envs.configs import MsciTactilePlaceEnvConfig
+from lerobot_policy_msci.envs.configs import TACTILE_PLACE_FRONT_FEATURE, MsciTactilePlaceEnvConfig
 from lerobot_policy_msci.envs.tactile_place import MsciTactilePlaceEnv
 from lerobot_policy_msci.envs.tactile_place_expert import TactilePlaceExpert
 
@@ -108,7 +108,7 @@ def rollout(checkpoint: Path, seeds: list[int], episode_length: int) -> list[dic
                          f"{sorted(TACTILE_PLACE_FEATURES)}; is it a tactile_place work dir?")
     preprocessor, postprocessor = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
     # The camera at the size the policy was trained on (side_by_side.py --observation-size).
-    front = policy.config.input_features.get("observation.images.front")
+    front = policy.config.input_features.get(TACTILE_PLACE_FRONT_FEATURE)
     camera = {} if front is None else {"observation_height": front.shape[1], "observation_width": front.shape[2]}
     envs = [MsciTactilePlaceEnv(**camera) for _ in seeds]
     observations = [env.reset(seed=seed)[0] for env, seed in zip(envs, seeds, strict=True)]

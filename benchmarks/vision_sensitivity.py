@@ -31,6 +31,7 @@ from torch import Tensor
 
 from lerobot_policy_msci import MsciConfig, MsciPolicy
 from lerobot_policy_msci.encoders import ImageEncoder
+from lerobot_policy_msci.envs.configs import TACTILE_PLACE_FRONT_FEATURE
 from lerobot_policy_msci.envs.tactile_place import MsciTactilePlaceEnv
 from lerobot_policy_msci.envs.tactile_place_expert import TactilePlaceExpert
 
@@ -39,7 +40,6 @@ from report import header_lines, line_chart, write_results  # noqa: E402
 from tactile_place_stages import checkpoints, observation_batch  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
-CAMERA = "observation.images.front"
 # The ResNet-18 trunk's children (conv, norm, relu, maxpool, layer1..layer4) after which the spread is read.
 STAGES = {"stem": 3, "layer1": 4, "layer2": 5, "layer3": 6, "layer4": 7}
 
@@ -103,15 +103,15 @@ def measure(checkpoint: Path, observations: list[dict], boxes: np.ndarray) -> tu
     with torch.inference_mode():
         chunk = postprocessor(policy.predict_action_chunk(batch, noise=noise.clone())).numpy()
     trained = policy.model.obs_encoder.image_encoders["vision"]
-    return {"spreads": stage_spreads(trained, batch[CAMERA]), **chunk_sensitivity(chunk[:, -1, :2], boxes)}, \
-        batch[CAMERA]
+    images = batch[TACTILE_PLACE_FRONT_FEATURE]
+    return {"spreads": stage_spreads(trained, images), **chunk_sensitivity(chunk[:, -1, :2], boxes)}, images
 
 
 def scene_setting(name: str, config: MsciConfig) -> tuple[tuple[int, int], int]:
     """The camera (H, W) and chunk length the reset scenes and the expert's reference are made for."""
-    if CAMERA not in config.input_features:
-        raise SystemExit(f"{name}: no {CAMERA} input (inputs {sorted(config.input_features)})")
-    return tuple(config.input_features[CAMERA].shape[1:]), config.n_action_steps
+    if TACTILE_PLACE_FRONT_FEATURE not in config.input_features:
+        raise SystemExit(f"{name}: no {TACTILE_PLACE_FRONT_FEATURE} input (inputs {sorted(config.input_features)})")
+    return tuple(config.input_features[TACTILE_PLACE_FRONT_FEATURE].shape[1:]), config.n_action_steps
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from lerobot_policy_msci.envs.configs import TACTILE_PLACE_FRONT_FEATURE, TACTILE_PLACE_TACTILE_FEATURES
+
 sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
 
 import aga_step_cost  # noqa: E402
@@ -123,10 +125,10 @@ def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_imag
     configs = {name: json.loads((tmp_path / "work" / "train" / name / "seed0" / "checkpoints" / "last"
                                  / "pretrained_model" / "config.json").read_text()) for name in ("vision_tactile", "vision_only")}
     assert [configs[name]["n_obs_steps"] for name in configs] == [1, 1]
-    tactile = set(side_by_side.TACTILE_KEYS)
+    tactile = set(TACTILE_PLACE_TACTILE_FEATURES)
     assert tactile <= set(configs["vision_tactile"]["input_features"])
     assert not tactile & set(configs["vision_only"]["input_features"])
-    fronts = [configs[name]["input_features"]["observation.images.front"]["shape"] for name in configs]
+    fronts = [configs[name]["input_features"][TACTILE_PLACE_FRONT_FEATURE]["shape"] for name in configs]
     assert fronts == [[3, 32, 32]] * 2
     eval_command = json.loads(next((tmp_path / "work" / "eval" / "vision_only").glob("*/seed0/eval_result.json"))
                               .read_text())["command"]

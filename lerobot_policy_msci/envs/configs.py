@@ -68,7 +68,10 @@ class MsciKitchenEnvConfig(EnvConfig):
                 "render_height": self.render_height}
 
 
-TACTILE_CAMERAS = ("front", "tactile_left", "tactile_right")
+# The tactile place env's images (its `pixels` keys) and the policy features they arrive as.
+TACTILE_PLACE_CAMERAS = ("front", "tactile_left", "tactile_right")
+TACTILE_PLACE_FRONT_FEATURE = f"{OBS_IMAGES}.front"
+TACTILE_PLACE_TACTILE_FEATURES = tuple(f"{OBS_IMAGES}.{name}" for name in TACTILE_PLACE_CAMERAS[1:])
 
 
 @EnvConfig.register_subclass("msci_tactile_place")
@@ -105,7 +108,8 @@ class MsciTactilePlaceEnvConfig(EnvConfig):
     tactile_full_scale_n: float = 0.3
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=lambda: {
-        ACTION: ACTION, "agent_pos": OBS_STATE, **{f"pixels/{name}": f"{OBS_IMAGES}.{name}" for name in TACTILE_CAMERAS},
+        ACTION: ACTION, "agent_pos": OBS_STATE,
+        **{f"pixels/{name}": f"{OBS_IMAGES}.{name}" for name in TACTILE_PLACE_CAMERAS},
     })
 
     def __post_init__(self):
@@ -128,7 +132,7 @@ class MsciTactilePlaceEnvConfig(EnvConfig):
             "pixels/front": PolicyFeature(type=FeatureType.VISUAL,
                                           shape=(self.observation_height, self.observation_width, 3)),
             **{f"pixels/{name}": PolicyFeature(type=FeatureType.VISUAL, shape=(TAXELS, TAXELS, 3))
-               for name in TACTILE_CAMERAS[1:]},
+               for name in TACTILE_PLACE_CAMERAS[1:]},
         }
 
     @property
