@@ -5,8 +5,10 @@ tolerance) of a target's centre, and success; plus the final placement error of 
 the box, and how far from the box the hand was when it first came down to the box's height (the reach
 error: a policy that has not learnt to find the box in the camera image misses it there). `lerobot-eval`
 reports success alone, which cannot tell "never grasps the box" from "puts it down a few mm off", and only
-the second is what touch can fix. The scripted expert's episodes on the same env seeds are the reference
-row (it reads the box's pose from the simulator).
+the second is what touch can fix. The offset carried over says whether a policy makes up for where the box
+sits in its grasp, which only touch shows well: the slope of the box's final x error on its x offset in the
+hand (1: placed as if centred; 0: made up for). The scripted expert's episodes on the same env seeds are the
+reference row (it reads the box's pose from the simulator).
 
     python benchmarks/tactile_place_stages.py --work-dir outputs/side_by_side/tactile_place --episodes 20
     python benchmarks/tactile_place_stages.py --work-dir <smoke work dir> --smoke    # 1 short episode each
@@ -48,18 +50,25 @@ TACTILE_PLACE_FEATURES = frozenset(MsciTactilePlaceEnvConfig().features_map.valu
 LIFT_M = 0.02
 NEAR_M = 0.010
 STAGES = ("grasped", "lifted", "within_10mm", "within_5mm", "success")
-EPISODE_KEYS = frozenset({"seed", *STAGES, "final_error_mm", "reach_error_x_mm", "reach_error_y_mm"})
+EPISODE_KEYS = frozenset({"seed", *STAGES, "final_error_mm", "reach_error_x_mm", "reach_error_y_mm", "released",
+                          "in_hand_x_mm", "final_error_x_mm"})
 EXPERT_ROW = "scripted expert (privileged)"
 
 
 class EpisodeStages:
     """The stages one episode has reached so far, updated after each env step; the box's distance to the
-    nearest target where the episode ended (max over x and y, as the success test measures it); and the
-    hand's |x|, |y| distance from the box the first time the hand's centre came down to the box's top."""
+    nearest target where the episode ended (max over x and y, as the success test measures it); the
+    hand's |x|, |y| distance from the box the first time the hand's centre came down to the box's top; and
+    what touch can tell: the box's offset along the fingers (x) in the hand when it was first lifted, beside
+    its signed x error from the nearest target where the episode ended. Placing as if the box were centred
+    in the grasp leaves that offset in the x error (slope 1); making up for it removes it (slope 0)."""
 
     def __init__(self):
         self.reached = dict.fromkeys(STAGES, False)
+        self.released = False
         self.final_error_m = float("nan")
+        self.final_error_x_m = float("nan")
+        self.in_hand_x_m: float | None = None
         self.reach_error_m: np.ndarray | None = None
         self.done = False
 
@@ -76,8 +85,14 @@ class EpisodeStages:
         reached["grasped"] |= all(touching)
         # Held between the pads: a wild action can fling the box without grasping it.
         reached["lifted"] |= all(touching) and bool(bottom >= LIFT_M)
-        error = self.final_error_m = float(np.abs(env.targets - position[:2]).max(axis=1).min())
+        if reached["lifted"] and self.in_hand_x_m is None:
+            self.in_hand_x_m = float(position[0] - hand[0])
+        errors = np.abs(env.targets - position[:2]).max(axis=1)
+        nearest = int(errors.argmin())
+        error = self.final_error_m = float(errors[nearest])
+        self.final_error_x_m = float(position[0] - env.targets[nearest][0])
         put_down = reached["lifted"] and not any(touching) and abs(bottom) < 0.003
+        self.released |= bool(put_down)
         reached["within_10mm"] |= bool(put_down and error <= NEAR_M)
         reached["within_5mm"] |= bool(put_down and error <= env.success_tolerance)
         reached["success"] |= bool(terminated)
@@ -85,8 +100,22 @@ class EpisodeStages:
 
     def as_dict(self) -> dict:
         reach = [None, None] if self.reach_error_m is None else [float(1000 * e) for e in self.reach_error_m]
+        in_hand = None if self.in_hand_x_m is None else 1000 * self.in_hand_x_m
         return {**self.reached, "final_error_mm": 1000 * self.final_error_m, "reach_error_x_mm": reach[0],
-                "reach_error_y_mm": reach[1]}
+                "reach_error_y_mm": reach[1], "released": self.released, "in_hand_x_mm": in_hand,
+                "final_error_x_mm": 1000 * self.final_error_x_m}
+
+
+def offset_carry_over(episodes: list[dict]) -> tuple[float, float, int] | None:
+    """Least-squares slope and correlation of the final x error on the in-hand x offset, over the episodes
+    that lifted the box and put it down, and their number; None for fewer than 3 or no spread in offset."""
+    put_down = [e for e in episodes if e["released"] and e["in_hand_x_mm"] is not None]
+    offsets = np.array([e["in_hand_x_mm"] for e in put_down])
+    errors = np.array([e["final_error_x_mm"] for e in put_down])
+    if len(put_down) < 3 or offsets.std() == 0:
+        return None
+    slope = float(np.cov(offsets, errors)[0, 1] / offsets.var(ddof=1))
+    return slope, float(np.corrcoef(offsets, errors)[0, 1]), len(put_down)
 
 
 def observation_batch(observations: list[dict]) -> dict:
@@ -208,9 +237,12 @@ def main(argv: list[str] | None = None) -> int:
         came_down = [e for eps in by_seed.values() for e in eps if e["reach_error_x_mm"] is not None]
         reach = (" / ".join(f"{statistics.median(e[f'reach_error_{axis}_mm'] for e in came_down):.1f}" for axis in "xy")
                  + f" ({len(came_down)})") if came_down else "n/a (never came down)"
+        carry = offset_carry_over([e for eps in by_seed.values() for e in eps])
+        carry_cell = "n/a (under 3 put down)" if carry is None else f"{carry[0]:.2f}, {carry[1]:.2f} ({carry[2]})"
         cells = [" ".join(f"{v:.2f}" for v in per_seed[stage]) for stage in STAGES]
         seeds_cell = "-" if method == EXPERT_ROW else len(by_seed)
-        rows.append(f"| {method} | {seeds_cell} | " + " | ".join(cells) + f" | {median_error} | {reach} |")
+        rows.append(f"| {method} | {seeds_cell} | " + " | ".join(cells)
+                    + f" | {median_error} | {reach} | {carry_cell} |")
     out = args.out or RESULTS / ("tactile_place_stages" + ("_smoke" if args.smoke else "") + ".md")
     command = "python benchmarks/tactile_place_stages.py " + shlex.join(argv if argv is not None else sys.argv[1:])
     lines = header_lines("Tactile place: the stages learned policies reach", args.smoke, command, [
@@ -224,11 +256,16 @@ def main(argv: list[str] | None = None) -> int:
         "error column is the median final error over all seeds' episodes that lifted the box. Reach error: the",
         "hand's |x| and |y| distance from the box when its centre first came down to the box's top, median over",
         "the episodes that came down (their number in brackets); the expert grasps at a random offset of up to",
-        "+-12 mm along x on purpose, and the box's half-width along y is 12-20 mm.",
+        "+-12 mm along x on purpose, and the box's half-width along y is 12-20 mm. Offset carried over: what",
+        "touch can tell. Over the episodes that lifted the box and put it down (their number in brackets), the",
+        "least-squares slope and the correlation of the box's final signed x error from the nearest target on",
+        "its x offset in the hand when first lifted: 1 places as if the box were centred in the grasp, 0 makes",
+        "up for the offset, as the privileged expert does.",
         "",
         "| method | seeds | " + " | ".join(STAGES)
-        + " | final error when lifted, median (mm) | reach error x / y, median (mm) |",
-        "|---|---|" + "---|" * (len(STAGES) + 2),
+        + " | final error when lifted, median (mm) | reach error x / y, median (mm)"
+        " | offset carried over: slope, r (n) |",
+        "|---|---|" + "---|" * (len(STAGES) + 3),
         *rows,
         "",
         f"Plot: `{out.with_suffix('').name}.png` (mean over the seeds).",

@@ -208,8 +208,13 @@ def test_tactile_place_stages_of_expert_episodes(senses_in_hand_offset):
     assert got["reach_error_y_mm"] < 3
     if senses_in_hand_offset:
         assert got["within_10mm"] and got["within_5mm"] and got["success"] and got["final_error_mm"] < 1
+        assert abs(got["final_error_x_mm"]) < 1
     else:
         assert not (got["within_5mm"] or got["success"]) and got["final_error_mm"] > 10
+        assert got["released"]
+        # Placed as if centred: the box ends off the target by its offset in the hand.
+        assert got["final_error_x_mm"] == pytest.approx(got["in_hand_x_mm"], abs=2)
+    assert abs(got["in_hand_x_mm"]) > 10
     env.reset(seed=1)
     idle = EpisodeStages()
     for _ in range(20):
@@ -217,6 +222,21 @@ def test_tactile_place_stages_of_expert_episodes(senses_in_hand_offset):
     assert not any(idle.as_dict()[stage] for stage in STAGES)
     assert idle.as_dict()["reach_error_x_mm"] is None  # the hand never came down
     env.close()
+
+
+def test_offset_carry_over_is_the_slope_of_the_x_error_on_the_in_hand_offset():
+    from tactile_place_stages import offset_carry_over
+
+    def episode(offset, error, released=True):
+        return {"released": released, "in_hand_x_mm": offset, "final_error_x_mm": error}
+
+    centred = [episode(o, o + 0.5) for o in (-10, -4, 3, 9)]
+    slope, r, n = offset_carry_over(centred + [episode(5, 99, released=False), episode(None, 0, released=False)])
+    assert (slope, r, n) == (pytest.approx(1.0), pytest.approx(1.0), 4)
+    slope, _, _ = offset_carry_over([episode(o, 0.5 * o) for o in (-10, 0, 10)])
+    assert slope == pytest.approx(0.5)
+    assert offset_carry_over(centred[:2]) is None
+    assert offset_carry_over([episode(3, e) for e in (1, 2, 3)]) is None
 
 
 def test_side_by_side_kitchen_tasks_score_the_subtasks_their_episodes_need():
