@@ -6,7 +6,7 @@ the box, and how far from the box the hand was when it first came down to the bo
 error: a policy that has not learnt to find the box in the camera image misses it there). `lerobot-eval`
 reports success alone, which cannot tell "never grasps the box" from "puts it down a few mm off", and only
 the second is what touch can fix. The offset carried over says whether a policy makes up for where the box
-sits in its grasp, which only touch shows well: the slope of the box's final x error on its x offset in the
+sits in its grasp, which only touch shows well: the (robust) slope of the box's final x error on its x offset in the
 hand (1: placed as if centred; 0: made up for). The scripted expert's episodes on the same env seeds are the
 reference row (it reads the box's pose from the simulator).
 
@@ -107,15 +107,19 @@ class EpisodeStages:
 
 
 def offset_carry_over(episodes: list[dict]) -> tuple[float, float, int] | None:
-    """Least-squares slope and correlation of the final x error on the in-hand x offset, over the episodes
-    that lifted the box and put it down, and their number; None for fewer than 3 or no spread in offset."""
+    """Theil-Sen slope (the median of the pairwise slopes) and Spearman correlation of the final x error on
+    the in-hand x offset, over the episodes that lifted the box and put it down, and their number; None for
+    fewer than 3 or no spread in offset. Robust, because a flung box can land metres away."""
     put_down = [e for e in episodes if e["released"] and e["in_hand_x_mm"] is not None]
     offsets = np.array([e["in_hand_x_mm"] for e in put_down])
     errors = np.array([e["final_error_x_mm"] for e in put_down])
     if len(put_down) < 3 or offsets.std() == 0:
         return None
-    slope = float(np.cov(offsets, errors)[0, 1] / offsets.var(ddof=1))
-    return slope, float(np.corrcoef(offsets, errors)[0, 1]), len(put_down)
+    i, j = np.triu_indices(len(put_down), k=1)
+    apart = offsets[i] != offsets[j]
+    slope = float(np.median((errors[j] - errors[i])[apart] / (offsets[j] - offsets[i])[apart]))
+    ranks = [np.argsort(np.argsort(values)) for values in (offsets, errors)]
+    return slope, float(np.corrcoef(*ranks)[0, 1]), len(put_down)
 
 
 def observation_batch(observations: list[dict]) -> dict:
@@ -258,9 +262,9 @@ def main(argv: list[str] | None = None) -> int:
         "the episodes that came down (their number in brackets); the expert grasps at a random offset of up to",
         "+-12 mm along x on purpose, and the box's half-width along y is 12-20 mm. Offset carried over: what",
         "touch can tell. Over the episodes that lifted the box and put it down (their number in brackets), the",
-        "least-squares slope and the correlation of the box's final signed x error from the nearest target on",
-        "its x offset in the hand when first lifted: 1 places as if the box were centred in the grasp, 0 makes",
-        "up for the offset, as the privileged expert does.",
+        "Theil-Sen slope and the Spearman correlation of the box's final signed x error from the nearest target",
+        "on its x offset in the hand when first lifted: 1 places as if the box were centred in the grasp, 0",
+        "makes up for the offset, as the privileged expert does.",
         "",
         "| method | seeds | " + " | ".join(STAGES)
         + " | final error when lifted, median (mm) | reach error x / y, median (mm)"

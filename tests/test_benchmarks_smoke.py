@@ -233,8 +233,11 @@ def test_offset_carry_over_is_the_slope_of_the_x_error_on_the_in_hand_offset():
     centred = [episode(o, o + 0.5) for o in (-10, -4, 3, 9)]
     slope, r, n = offset_carry_over(centred + [episode(5, 99, released=False), episode(None, 0, released=False)])
     assert (slope, r, n) == (pytest.approx(1.0), pytest.approx(1.0), 4)
-    slope, _, _ = offset_carry_over([episode(o, 0.5 * o) for o in (-10, 0, 10)])
-    assert slope == pytest.approx(0.5)
+    slope, r, _ = offset_carry_over([episode(o, -0.5 * o) for o in (-10, 0, 10)])
+    assert (slope, r) == (pytest.approx(-0.5), pytest.approx(-1.0))
+    # A box flung metres away does not move it.
+    slope, _, n = offset_carry_over(centred + [episode(5, -3758)])
+    assert slope == pytest.approx(1.0) and n == 5
     assert offset_carry_over(centred[:2]) is None
     assert offset_carry_over([episode(3, e) for e in (1, 2, 3)]) is None
 
