@@ -165,7 +165,8 @@ DEMO_OBJECTIVE = MEAN_OVER_J
 TOUCH_METHODS = {
     "vision_tactile": Method(DEMO_OBJECTIVE, nfe_variants(1), "front camera + both tactile pads + state; AGA off, "
                              "L_MC averaged over j, 1/8 of the batch"),
-    "vision_only": Method((*DEMO_OBJECTIVE, f"--policy.excluded_observation_features=[{','.join(TACTILE_PLACE_TACTILE_FEATURES)}]"),
+    "vision_only": Method((*DEMO_OBJECTIVE,
+                           f"--policy.excluded_observation_features=[{','.join(TACTILE_PLACE_TACTILE_FEATURES)}]"),
                           nfe_variants(1), "front camera + state (the tactile images are excluded); same objective"),
 }
 # The objective `make demo` trains (and the smaller share that scored best) and msci's defaults (the paper's

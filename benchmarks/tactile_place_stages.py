@@ -6,9 +6,9 @@ the box, and how far from the box the hand was when it first came down to the bo
 error: a policy that has not learnt to find the box in the camera image misses it there). `lerobot-eval`
 reports success alone, which cannot tell "never grasps the box" from "puts it down a few mm off", and only
 the second is what touch can fix. The offset carried over says whether a policy makes up for where the box
-sits in its grasp, which only touch shows well: the (robust) slope of the box's final x error on its x offset in the
-hand (1: placed as if centred; 0: made up for). The scripted expert's episodes on the same env seeds are the
-reference row (it reads the box's pose from the simulator).
+sits in its grasp, which only touch shows well: the (robust) slope of the box's final x error on its x
+offset in the hand (1: placed as if centred; 0: made up for). The scripted expert's episodes on the same
+env seeds are the reference row (it reads the box's pose from the simulator).
 
     python benchmarks/tactile_place_stages.py --work-dir outputs/side_by_side/tactile_place --episodes 20
     python benchmarks/tactile_place_stages.py --work-dir <smoke work dir> --smoke    # 1 short episode each

@@ -107,8 +107,8 @@ class MsciPolicy(PreTrainedPolicy):
         return [p for p in self.parameters() if p.requires_grad]
 
     def get_optim_params(self) -> list[dict]:
-        """lerobot-train's parameter groups: the ResNet-18 trunks, with `optimizer_lr_backbone` when it is
-        set, and everything else (at the optimizer's lr)."""
+        """lerobot-train's parameter groups: everything but the ResNet-18 trunks (at the optimizer's lr), then
+        the trunks, with `optimizer_lr_backbone` when it is set."""
         backbone_ids = {id(p) for p in self.model.obs_encoder.backbone_parameters()}
         trainable = self.trainable_parameters()
         groups = [{"params": [p for p in trainable if id(p) not in backbone_ids]}]
