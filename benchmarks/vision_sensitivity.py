@@ -51,9 +51,11 @@ def relative_spread(activations: Tensor) -> float:
 
 
 def stage_spreads(encoder: ImageEncoder, images: Tensor) -> dict[str, float]:
-    """The relative spread after each of ``STAGES`` of the encoder's ResNet-18 trunk."""
-    spreads, h = {}, images
+    """The relative spread after each of ``STAGES`` of the encoder's ResNet-18 trunk, on the images as the
+    encoder prepares them (in eval mode: a configured crop is centred)."""
+    spreads = {}
     with torch.no_grad():
+        h = encoder.trunk_input(images)
         for index, layer in enumerate(encoder.trunk):
             h = layer(h)
             spreads.update({name: relative_spread(h) for name, at in STAGES.items() if at == index})

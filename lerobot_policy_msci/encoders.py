@@ -87,13 +87,17 @@ class ImageEncoder(nn.Module):
             return torchvision.transforms.RandomCrop(self.crop_shape)(x)
         return torchvision.transforms.CenterCrop(self.crop_shape)(x)
 
-    def forward(self, images: Tensor) -> Tensor:
-        """(N, C, H, W) -> (N, token_dim)."""
+    def trunk_input(self, images: Tensor) -> Tensor:
+        """The images as the trunk gets them: upsampled to ``min_size`` if smaller, then cropped."""
         shorter = min(images.shape[-2:])
         if shorter < self.min_size:
             scale = self.min_size / shorter
             images = F.interpolate(images, scale_factor=scale, mode="bilinear", align_corners=False)
-        features = self.trunk(self._crop(images))
+        return self._crop(images)
+
+    def forward(self, images: Tensor) -> Tensor:
+        """(N, C, H, W) -> (N, token_dim)."""
+        features = self.trunk(self.trunk_input(images))
         return self.out(torch.cat([self.keypoints(features), features.mean(dim=(2, 3))], dim=-1))
 
 
