@@ -65,6 +65,9 @@ class MsciConfig(PreTrainedConfig):
         num_heads: Attention heads of UDiT1d. hidden_dim / num_heads must be even (RoPE).
         num_encoder_layers: DiT blocks in each half of the U; the network has 2 * this + 1 blocks.
         mlp_ratio: MLP width of each DiT block, as a multiple of hidden_dim.
+        actions_per_token: Consecutive actions of the chunk that share one UDiT1d token; the horizon must
+            be a multiple of it. 1 (one token per action) as in the paper; p divides the velocity network's
+            cost per sample by about p.
         dropout: Dropout in UDiT1d and in the fusion transformer.
 
         training_objective: What the velocity network is trained on. "msci" (the method: flow matching
@@ -95,6 +98,13 @@ class MsciConfig(PreTrainedConfig):
             (the Shortcut model's reference code does the same: its finest level is its flow-matching
             level). False conditions the teacher on that untrained step size, as the paper's
             Algorithm 1 reads literally.
+        use_ema_weights: Keep an exponential moving average of the weights (encoder and velocity network),
+            updated after every optimizer step, and generate actions with it at inference (lerobot-eval,
+            lerobot-rollout, lerobot-train's periodic evaluation). It is saved in model.safetensors. As in
+            Diffusion Policy, not in the MSCI paper.
+        ema_weights_power: Warm-up power of the average's decay, 1 − (1 + step)^-power (Diffusion Policy's
+            0.75).
+        ema_weights_max_decay: Cap of that decay (Diffusion Policy's 0.9999).
         use_ema_targets: Compute the consistency targets with an exponential moving average of the
             velocity network instead of the online one. The paper uses the model itself (False).
         ema_decay: Decay of that moving average.
@@ -182,6 +192,7 @@ class MsciConfig(PreTrainedConfig):
     num_encoder_layers: int = 2
     mlp_ratio: float = 4.0
     dropout: float = 0.0
+    actions_per_token: int = 1
 
     # Shortcut schedule and multi-step consistency.
     training_objective: str = "msci"
@@ -192,6 +203,9 @@ class MsciConfig(PreTrainedConfig):
     consistency_schedule_steps: int = 100_000
     consistency_loss_reduction: str = "sum"
     ground_finest_teacher_step: bool = True
+    use_ema_weights: bool = False
+    ema_weights_power: float = 0.75
+    ema_weights_max_decay: float = 0.9999
     use_ema_targets: bool = False
     ema_decay: float = 0.999
 
@@ -256,6 +270,8 @@ class MsciConfig(PreTrainedConfig):
                  "hidden_dim", f"divisible by num_heads={self.num_heads} into an even head size (RoPE)",
                  self.hidden_dim)
         _require(self.mlp_ratio > 0, "mlp_ratio", "> 0", self.mlp_ratio)
+        _require(self.actions_per_token >= 1 and self.horizon % self.actions_per_token == 0, "actions_per_token",
+                 f">= 1 and a divisor of horizon={self.horizon}", self.actions_per_token)
         _require(0.0 <= self.dropout < 1.0, "dropout", "in [0, 1)", self.dropout)
 
         _require(self.training_objective in TRAINING_OBJECTIVES, "training_objective",
@@ -284,6 +300,9 @@ class MsciConfig(PreTrainedConfig):
         _require(self.consistency_schedule_steps >= 1, "consistency_schedule_steps", ">= 1",
                  self.consistency_schedule_steps)
         _require(0.0 < self.ema_decay < 1.0, "ema_decay", "in (0, 1)", self.ema_decay)
+        _require(self.ema_weights_power > 0.0, "ema_weights_power", "> 0", self.ema_weights_power)
+        _require(0.0 <= self.ema_weights_max_decay < 1.0, "ema_weights_max_decay", "in [0, 1)",
+                 self.ema_weights_max_decay)
 
         _require(0.0 < self.aga_c_init <= 1.0, "aga_c_init", "in (0, 1]", self.aga_c_init)
         _require(self.aga_gamma >= 0.0, "aga_gamma", ">= 0", self.aga_gamma)
@@ -357,8 +376,10 @@ class MsciConfig(PreTrainedConfig):
         }
 
     @property
-    def observation_delta_indices(self) -> list:
-        return list(range(1 - self.n_obs_steps, 1))
+    def observation_delta_indices(self) -> list | None:
+        # None for one observation step: LeRobot then reads each sample's own frame instead of querying a
+        # window per feature, which halves the data loader's time per sample on state datasets.
+        return None if self.n_obs_steps == 1 else list(range(1 - self.n_obs_steps, 1))
 
     @property
     def action_delta_indices(self) -> list:

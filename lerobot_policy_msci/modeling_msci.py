@@ -27,6 +27,7 @@ from .aga import AdaptiveGradientAllocation
 from .distributed import on_any_process, process_rank
 from .codebook import GaussianCodebook
 from .configuration_msci import MsciConfig
+from .ema import WeightAverage
 from .encoders import ObservationEncoder
 from .meanflow import meanflow_loss, sample_meanflow_times
 from .shortcut import (
@@ -61,6 +62,9 @@ class MsciPolicy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         self.model = MsciModel(config)
+        # The moving average of the weights that inference uses; training updates the online model.
+        self.ema = (WeightAverage(self.model, config.ema_weights_power, config.ema_weights_max_decay)
+                    if config.use_ema_weights else None)
         self.aga = (
             AdaptiveGradientAllocation(config.aga_c_init, config.aga_gamma, config.aga_beta, config.aga_n_start,
                                        config.aga_gradient_mode, config.aga_keep_gradient_scale)
@@ -88,6 +92,10 @@ class MsciPolicy(PreTrainedPolicy):
         expected = model.state_dict()
         missing = sorted(set(expected) - set(state))
         unexpected = sorted(set(state) - set(expected))
+        if missing and all(key.startswith("ema.") for key in missing):
+            raise ValueError(f"{model_file} has no moving-average weights, but this configuration asks for them "
+                             "(use_ema_weights=True): load it with --policy.use_ema_weights=false (a checkpoint "
+                             "trained without the average, or by a plugin version without it)")
         if missing or unexpected:
             raise ValueError(f"{model_file} does not match this msci configuration: missing tensors {missing[:10]}"
                              f"{' ...' if len(missing) > 10 else ''}, unexpected tensors {unexpected[:10]}"
@@ -150,8 +158,13 @@ class MsciPolicy(PreTrainedPolicy):
             self._queues[ACTION].extend(actions.transpose(0, 1))
         return self._queues[ACTION].popleft()
 
+    @property
+    def inference_model(self) -> "MsciModel":
+        """The network that generates actions: the moving average of the weights when it is enabled."""
+        return self.model if self.ema is None else self.ema.average
+
     def _chunk(self, observations: dict[str, Tensor], noise: Tensor | None) -> Tensor:
-        actions = self.model.generate(observations, self.config.num_inference_steps, noise)
+        actions = self.inference_model.generate(observations, self.config.num_inference_steps, noise)
         start = self.config.n_obs_steps - 1
         return actions[:, start:start + self.config.n_action_steps]
 
@@ -273,9 +286,12 @@ class MsciPolicy(PreTrainedPolicy):
         return zero, {"skipped_nonfinite_batch": 1.0}
 
     def update(self) -> None:
-        """Called by lerobot-train after each optimizer step: advance the EMA target network."""
+        """Called by lerobot-train after each optimizer step: advance the moving averages (the consistency
+        targets' network and the weights used for inference)."""
         if self.model.ema_velocity is not None:
             self.model.update_ema(self.config.ema_decay)
+        if self.ema is not None:
+            self.ema.update(self.model)
 
     # ----------------------------------------------------------------------------- hub
 
@@ -310,7 +326,7 @@ class MsciModel(nn.Module):
             tactile_min_size=config.tactile_min_size,
         )
         self.velocity = UDiT1d(action_dim, self.obs_encoder.output_dim, config.hidden_dim, config.num_heads,
-                               config.num_encoder_layers, config.mlp_ratio, config.dropout)
+                               config.num_encoder_layers, config.mlp_ratio, config.dropout, config.actions_per_token)
         self.ema_velocity = None
         if config.use_ema_targets:
             self.ema_velocity = copy.deepcopy(self.velocity).requires_grad_(False)
@@ -432,7 +448,7 @@ def msci_model_card(policy: MsciPolicy, dataset_repo_id: str | None, license: st
     keys = ["training_objective", "n_obs_steps", "horizon", "n_action_steps", "num_inference_steps", "consistency_schedule",
             "num_step_levels", "consistency_fraction", "consistency_loss_reduction", "ground_finest_teacher_step",
             "use_aga", "aga_c_init", "aga_n_start", "aga_keep_gradient_scale", "codebook_size", "hidden_dim",
-            "num_encoder_layers"]
+            "num_encoder_layers", "actions_per_token", "use_ema_weights"]
     summary = json.dumps({k: getattr(config, k) for k in keys}, indent=2)
     training = "Training details were not recorded."
     if cfg is not None:

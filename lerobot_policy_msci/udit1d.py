@@ -1,6 +1,6 @@
 """UDiT1d: a U-shaped 1-D diffusion transformer over an action chunk.
 
-One token per time step of the chunk. The blocks are DiT blocks (self-attention with rotary
+One token per ``actions_per_token`` consecutive time steps of the chunk (one per step by default). The blocks are DiT blocks (self-attention with rotary
 position encoding, then an MLP), each conditioned by adaLN-Zero on the sum of embeddings of
 the flow time t, the step size d and the observation features. The network is U-shaped in
 the U-ViT sense: each encoder block's output is carried by a long skip connection to its
@@ -107,19 +107,25 @@ class UDiT1d(nn.Module):
     """v(x_t, t, d | obs) for action chunks x_t of shape (B, horizon, action_dim).
 
     ``num_encoder_layers`` encoder blocks, one middle block and as many decoder blocks, with a
-    long skip from encoder block i to decoder block (n − 1 − i).
+    long skip from encoder block i to decoder block (n − 1 − i). With ``actions_per_token`` = p, each
+    token carries p consecutive actions (the horizon must be a multiple of p), which divides the cost
+    of every block by about p.
     """
 
     def __init__(self, action_dim: int, cond_dim: int, hidden_dim: int = 256, num_heads: int = 8,
-                 num_encoder_layers: int = 3, mlp_ratio: float = 4.0, dropout: float = 0.0):
+                 num_encoder_layers: int = 3, mlp_ratio: float = 4.0, dropout: float = 0.0,
+                 actions_per_token: int = 1):
         super().__init__()
+        if actions_per_token < 1:
+            raise ValueError(f"actions_per_token must be >= 1, got {actions_per_token}")
         if hidden_dim % num_heads:
             raise ValueError(f"hidden_dim ({hidden_dim}) must be divisible by num_heads ({num_heads})")
         if (hidden_dim // num_heads) % 2:
             raise ValueError(f"the head size hidden_dim/num_heads ({hidden_dim // num_heads}) must be even for RoPE")
         self.action_dim = action_dim
+        self.actions_per_token = actions_per_token
         self.head_dim = hidden_dim // num_heads
-        self.input_proj = nn.Linear(action_dim, hidden_dim)
+        self.input_proj = nn.Linear(action_dim * actions_per_token, hidden_dim)
         self.time_embed = ScalarEmbedding(hidden_dim)
         self.step_size_embed = ScalarEmbedding(hidden_dim)
         self.cond_proj = nn.Sequential(nn.Linear(cond_dim, hidden_dim), nn.SiLU(), nn.Linear(hidden_dim, hidden_dim))
@@ -134,7 +140,7 @@ class UDiT1d(nn.Module):
 
         self.final_norm = nn.LayerNorm(hidden_dim, elementwise_affine=False, eps=1e-6)
         self.final_ada_ln = nn.Sequential(nn.SiLU(), nn.Linear(hidden_dim, 2 * hidden_dim))
-        self.output_proj = nn.Linear(hidden_dim, action_dim)
+        self.output_proj = nn.Linear(hidden_dim, action_dim * actions_per_token)
         for layer in (self.final_ada_ln[-1], self.output_proj):
             nn.init.zeros_(layer.weight)
             nn.init.zeros_(layer.bias)
@@ -142,9 +148,13 @@ class UDiT1d(nn.Module):
     def forward(self, x: Tensor, t: Tensor, d: Tensor, obs_cond: Tensor) -> Tensor:
         if x.dim() != 3 or x.shape[-1] != self.action_dim:
             raise ValueError(f"UDiT1d expects x of shape (B, horizon, {self.action_dim}), got {tuple(x.shape)}")
+        batch_size, horizon, _ = x.shape
+        if horizon % self.actions_per_token:
+            raise ValueError(f"UDiT1d: horizon {horizon} is not a multiple of actions_per_token={self.actions_per_token}")
+        n_tokens = horizon // self.actions_per_token
         cond = self.time_embed(t) + self.step_size_embed(d) + self.cond_proj(obs_cond)
-        cos, sin = rotary_tables(x.shape[1], self.head_dim, x.device)
-        h = self.input_proj(x)
+        cos, sin = rotary_tables(n_tokens, self.head_dim, x.device)
+        h = self.input_proj(x.reshape(batch_size, n_tokens, -1))
         skips = []
         for blk in self.encoder:
             h = blk(h, cond, cos, sin)
@@ -154,4 +164,5 @@ class UDiT1d(nn.Module):
             h = fuse(torch.cat([h, skips.pop()], dim=-1))
             h = blk(h, cond, cos, sin)
         shift, scale = self.final_ada_ln(cond).chunk(2, dim=-1)
-        return self.output_proj(modulate(self.final_norm(h), shift, scale))
+        out = self.output_proj(modulate(self.final_norm(h), shift, scale))
+        return out.reshape(batch_size, horizon, self.action_dim)

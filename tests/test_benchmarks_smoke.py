@@ -427,3 +427,82 @@ def test_line_chart_dodges_only_the_points_that_series_share_and_keeps_their_ord
     assert drawn[0][2] == pytest.approx(10 * 10 ** (-LOG_DODGE_SPAN / 2))
     assert drawn[3][1] == pytest.approx(10 * 10 ** (LOG_DODGE_SPAN / 2))
     assert log_dodged_xs([[1, 2]]) == [[1, 2]]
+
+
+def test_learning_curve_smoke_trains_resumes_and_scores_average_and_online_weights(tmp_path):
+    """Two Kitchen demos, one 4-step lerobot-train run with a checkpoint every 2 steps and the weight average,
+    each checkpoint scored with lerobot-eval, the last ones also with the online weights; then a cut-off run
+    resumes from its last complete checkpoint, its half-written one deleted, not reused."""
+    import learning_curve
+
+    work, out = tmp_path / "work", tmp_path / "curve.md"
+    argv = ["--smoke", "--variants", "fast_ema", "--work-dir", str(work), "--out", str(out)]
+    assert learning_curve.main(argv) == 0
+    text = out.read_text()
+    assert "| fast_ema | 2 |" in text and "| fast_ema | 4 |" in text
+    assert "| fast_ema (online weights) | 4 |" in text
+    assert "| variant | p1 ≥ 0.5 | p1 ≥ 0.8 | p1 ≥ 0.95 | p1, mean of the last 3 checkpoints |" in text
+    raw = json.loads(out.with_suffix(".json").read_text())["points"]
+    assert all(r[0]["episodes"] == 1 for r in raw["fast_ema"].values())
+    for plot in ("curve_vs_minutes.png", "curve_vs_steps.png"):
+        assert (tmp_path / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    run = work / "train" / "fast_ema" / "seed0"
+    online = json.loads((run / "checkpoints" / "000004" / "pretrained_model_online" / "config.json").read_text())
+    assert online["use_ema_weights"] is False
+
+    # Cut the run back: the step-4 checkpoint half-written (its weights truncated), `last` pointing at it.
+    weights = run / "checkpoints" / "000004" / "pretrained_model" / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:100])
+    timing = work / "train" / "fast_ema" / "seed0.timing.json"
+    saved = json.loads(timing.read_text())
+    saved["segments"][0]["checkpoints"].pop("4")
+    timing.write_text(json.dumps(saved))
+    assert learning_curve.main([*argv, "--train-only"]) == 0
+    assert learning_curve.is_complete_checkpoint(run / "checkpoints" / "000004")
+    assert (run / "checkpoints" / "last").resolve().name == "000004"
+    segments = json.loads(timing.read_text())["segments"]
+    assert len(segments) == 2 and set(segments[1]["checkpoints"]) == {"4"}
+    assert segments[1]["offset_s"] == segments[0]["checkpoints"]["2"]
+    assert (work / "train" / "fast_ema" / "seed0.train1.log").is_file()
+
+
+def test_learning_curve_drops_partial_checkpoints(tmp_path):
+    import learning_curve
+
+    run = tmp_path / "run"
+    for step in (2, 4, 6):
+        checkpoint = run / "checkpoints" / f"{step:06d}"
+        for name in learning_curve.CHECKPOINT_FILES:
+            (checkpoint / name).parent.mkdir(parents=True, exist_ok=True)
+            (checkpoint / name).write_text("{}")
+    from safetensors.torch import save_file
+    import torch
+
+    for step in (2, 4):
+        save_file({"w": torch.zeros(3)}, str(run / "checkpoints" / f"{step:06d}" / "pretrained_model" / "model.safetensors"))
+    (run / "checkpoints" / "000004" / "training_state" / "optimizer_state.safetensors").unlink()  # cut off
+    (run / "checkpoints" / "last").symlink_to("000006")
+    assert learning_curve.drop_partial_checkpoints(run) == 2
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["000002", "last"]
+    assert (run / "checkpoints" / "last").resolve().name == "000002"
+
+
+def test_training_throughput_smoke_times_the_loop_the_loader_and_the_step(tmp_path, state_image_dataset):
+    import training_throughput
+
+    out = tmp_path / "throughput.md"
+    assert training_throughput.main(["--smoke", "--dataset-root", str(state_image_dataset), "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "| demo | `(none)` | 1 | 1 |" in text and "| demo, 2 actions per token | `--policy.actions_per_token=2` | 1 | 1 |" in text
+    rows = json.loads(out.with_suffix(".json").read_text())["rows"]
+    assert len(rows) == 2 and all(r["samples_per_s"] > 0 and len(r["raw_step_s"]) == 2 for r in rows)
+    assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_throughput_settings_parse_booleans_and_numbers_as_lerobot_train_would():
+    import training_throughput
+
+    cfg = training_throughput.policy_config(("--policy.use_ema_weights=true", "--policy.actions_per_token=2",
+                                             "--policy.use_aga=false"))
+    assert cfg.use_ema_weights is True and cfg.actions_per_token == 2 and cfg.use_aga is False
+    assert cfg.optimizer_lr == 5e-4 and cfg.n_action_steps == 4

@@ -27,6 +27,10 @@ from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
         ("hidden_dim", 100, "hidden_dim must be divisible by num_heads=8"),
         ("crop_shape", (0, 10), "crop_shape must be a pair of positive integers"),
         ("ema_decay", 1.0, "ema_decay must be in \\(0, 1\\)"),
+        ("ema_weights_power", 0.0, "ema_weights_power must be > 0; got 0.0"),
+        ("ema_weights_max_decay", 1.0, "ema_weights_max_decay must be in \\[0, 1\\); got 1.0"),
+        ("actions_per_token", 3, "actions_per_token must be >= 1 and a divisor of horizon=16; got 3"),
+        ("actions_per_token", 0, "actions_per_token must be >= 1"),
         ("training_objective", "ddpm", "training_objective must be one of"),
         ("training_objective", "flow_matching", "use_aga must be False with training_objective='flow_matching'"),
         ("training_objective", "meanflow", "use_aga must be False with training_objective='meanflow'"),
@@ -80,3 +84,7 @@ def test_delta_indices_match_the_chunk():
     assert cfg.observation_delta_indices == [-1, 0]
     assert cfg.action_delta_indices == list(range(-1, 15))
     assert cfg.reward_delta_indices is None
+    # One observation step: no window to query, LeRobot gives each sample its own frame.
+    one = MsciConfig(device="cpu", n_obs_steps=1, horizon=16)
+    assert one.observation_delta_indices is None
+    assert one.action_delta_indices == list(range(0, 16))

@@ -147,3 +147,26 @@ def test_small_tactile_maps_are_upsampled_so_keypoints_see_where_the_contact_is(
     gelsight.keypoints.register_forward_pre_hook(lambda module, args: sizes.append(tuple(args[0].shape[-2:])))
     gelsight(torch.rand(1, 3, 96, 128))
     assert sizes == [(3, 4)]  # large frames are not resized
+
+
+def test_udit_with_several_actions_per_token_groups_consecutive_actions():
+    torch.manual_seed(0)
+    net = _udit(actions_per_token=2)
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    x, t, d, c = torch.randn(2, 8, 3), torch.rand(2), torch.rand(2), torch.randn(2, 8)
+    base = net(x, t, d, c)
+    assert base.shape == (2, 8, 3)
+    assert net.input_proj.in_features == 6 and net.output_proj.out_features == 6
+    # Half as many tokens: attention runs over 4 positions.
+    seen = []
+    net.encoder[0].attn.register_forward_hook(lambda _m, inputs, _o: seen.append(inputs[0].shape[1]))
+    net(x, t, d, c)
+    assert seen == [4]
+    # Swapping the two actions inside a token changes the output (they are not pooled).
+    swapped = x.clone()
+    swapped[:, [0, 1]] = x[:, [1, 0]]
+    assert not torch.allclose(net(swapped, t, d, c), base)
+    with pytest.raises(ValueError, match="horizon 7 is not a multiple of actions_per_token=2"):
+        net(torch.randn(2, 7, 3), t, d, c)

@@ -1,0 +1,351 @@
+"""Learning curves on one-subtask Kitchen: success against training wall-clock and steps, with the stock CLIs.
+
+    python benchmarks/learning_curve.py --variants demo fast --seeds 0 1 2 --steps 8000 --save-every 1000
+    python benchmarks/learning_curve.py --smoke      # a minute or two; what the test suite runs
+
+Each variant and seed is one `lerobot-train` run (`make demo`'s settings plus the variant's arguments) that
+saves a checkpoint every `--save-every` steps; every checkpoint is scored with `lerobot-eval` on evaluation
+seeds that no setting was chosen on (`--eval-seed`, 200,000 + training seed by default). Variants that keep a
+moving average of the weights are scored with it and, at the checkpoints `--online-at` names, also with the
+online weights (the same checkpoint with the average left out), a paired comparison from one training.
+
+The minutes of a checkpoint are the training process's wall-clock until that checkpoint was written, start-up
+included, summed over resumed segments. Runs are resumable: an interrupted training resumes from its newest
+complete checkpoint (a half-written one is deleted first, never reused), and a finished evaluation is reused
+only for the same lerobot-eval arguments. Writes `<out>.md` (curve and time-to-mastery tables), `<out>.json`
+(raw numbers) and PNG plots of success against minutes and against steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import statistics
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from safetensors import safe_open
+from safetensors.torch import load_file, save_file
+from tqdm import tqdm
+
+from report import header_lines, line_chart, write_results
+from side_by_side import BIN, KITCHEN_ENV_ARGS, run_logged, task_metrics
+
+RESULTS = Path(__file__).parent / "results"
+TASK = "kitchen_one_subtask"
+# `make demo`'s lerobot-train settings (examples/demo.sh), the base of every variant.
+DEMO_TRAIN_ARGS = ("--policy.type=msci", "--policy.hidden_dim=128", "--policy.num_heads=4",
+                   "--policy.obs_token_dim=128", "--policy.fusion_num_layers=1", "--policy.use_aga=false",
+                   "--policy.consistency_loss_reduction=mean", "--policy.optimizer_lr=5e-4",
+                   "--policy.scheduler_warmup_steps=200", "--policy.n_action_steps=4")
+
+
+@dataclass(frozen=True)
+class Variant:
+    train_args: tuple[str, ...]
+    description: str
+
+    @property
+    def has_ema(self) -> bool:
+        return "--policy.use_ema_weights=true" in self.train_args
+
+
+FAST = ("--policy.n_obs_steps=1", "--policy.actions_per_token=2")
+EMA = ("--policy.use_ema_weights=true",)
+VARIANTS = {
+    "demo": Variant((), "make demo's settings"),
+    "demo_ema": Variant(EMA, "make demo's settings, moving average of the weights"),
+    "fast": Variant(FAST, "one observation step (no history window to load), two actions per token"),
+    "fast_ema": Variant((*FAST, *EMA), "fast, moving average of the weights"),
+}
+THRESHOLDS = (0.5, 0.8, 0.95)
+# A budget's success is the mean over its last checkpoints, not the best one (Diffusion Policy averages its last 10).
+FINAL_POINTS = 3
+
+
+@dataclass
+class Budget:
+    steps: int
+    save_every: int
+    batch_size: int
+    demo_episodes: int
+    eval_episodes: int
+    eval_batch_size: int
+    num_workers: int
+    extra_train_args: tuple[str, ...] = ()
+    episode_length: int = 200
+
+
+SMOKE = Budget(steps=4, save_every=2, batch_size=4, demo_episodes=2, eval_episodes=1, eval_batch_size=1,
+               num_workers=0, extra_train_args=("--policy.horizon=8", "--policy.n_action_steps=4",
+                                                "--policy.drop_n_last_frames=3"), episode_length=20)
+
+# What a complete lerobot-train checkpoint holds; a directory missing any of these was cut off while written.
+CHECKPOINT_FILES = ("pretrained_model/config.json", "pretrained_model/model.safetensors",
+                    "pretrained_model/train_config.json", "training_state/training_step.json",
+                    "training_state/optimizer_state.safetensors")
+
+
+def is_complete_checkpoint(path: Path) -> bool:
+    """Every file written, and the weights' safetensors header readable (a truncated file is not)."""
+    if not all((path / name).is_file() for name in CHECKPOINT_FILES):
+        return False
+    try:
+        with safe_open(str(path / "pretrained_model" / "model.safetensors"), "pt") as weights:
+            for key in weights.keys():
+                weights.get_slice(key)
+        json.loads((path / "training_state" / "training_step.json").read_text())
+    except Exception:  # noqa: BLE001 - any read error means the checkpoint is not usable
+        return False
+    return True
+
+
+def checkpoints(run_dir: Path) -> dict[int, Path]:
+    """The run's checkpoint directories by step (the `last` link excluded)."""
+    root = run_dir / "checkpoints"
+    if not root.is_dir():
+        return {}
+    return {int(p.name): p for p in root.iterdir() if p.name.isdigit() and not p.is_symlink()}
+
+
+def drop_partial_checkpoints(run_dir: Path) -> int | None:
+    """Delete the checkpoints that are not complete and point `last` at the newest complete one; returns its step."""
+    found = checkpoints(run_dir)
+    for step, path in found.items():
+        if not is_complete_checkpoint(path):
+            shutil.rmtree(path)
+    complete = sorted(step for step, path in found.items() if path.exists())
+    last = run_dir / "checkpoints" / "last"
+    if last.is_symlink() or last.exists():
+        last.unlink()
+    if not complete:
+        return None
+    last.symlink_to(found[complete[-1]].name)
+    return complete[-1]
+
+
+def train_command(variant: Variant, seed: int, demos: Path, run_dir: Path, budget: Budget) -> list[str]:
+    return [str(BIN / "lerobot-train"), f"--dataset.repo_id=local/{TASK}_curve", f"--dataset.root={demos}",
+            *DEMO_TRAIN_ARGS, *variant.train_args, f"--policy.consistency_schedule_steps={budget.steps}",
+            "--policy.push_to_hub=false", "--policy.device=cpu", f"--steps={budget.steps}",
+            f"--batch_size={budget.batch_size}", f"--save_freq={budget.save_every}", "--log_freq=100",
+            f"--num_workers={budget.num_workers}", "--wandb.enable=false", f"--seed={seed}",
+            f"--output_dir={run_dir}", *budget.extra_train_args]
+
+
+def train(name: str, variant: Variant, seed: int, demos: Path, work: Path, budget: Budget, threads: int) -> dict:
+    """Train (or resume, or reuse) one run; returns {step: training seconds until that checkpoint}."""
+    run_dir = work / "train" / name / f"seed{seed}"
+    timing_file = run_dir.parent / f"seed{seed}.timing.json"
+    cmd = train_command(variant, seed, demos, run_dir, budget)
+    timing = json.loads(timing_file.read_text()) if timing_file.is_file() else {"command": cmd, "segments": []}
+    if timing["command"] != cmd:
+        raise SystemExit(f"{run_dir} was trained by another command than this invocation's; use another "
+                         f"--work-dir or delete it.\n  run: {' '.join(timing['command'])}\n  now: {' '.join(cmd)}")
+    resume_step = drop_partial_checkpoints(run_dir)
+    if resume_step != budget.steps:
+        if resume_step is None:
+            shutil.rmtree(run_dir, ignore_errors=True)
+            run_cmd = cmd
+        else:
+            config = run_dir / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+            run_cmd = [str(BIN / "lerobot-train"), f"--config_path={config}", "--resume=true"]
+        offset = checkpoint_seconds(timing).get(resume_step, 0.0) if resume_step else 0.0
+        start = time.time()
+        log = run_dir.parent / f"seed{seed}.train{len(timing['segments'])}.log"
+        run_dir.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            run_logged(run_cmd, log, threads)
+        finally:
+            # Checkpoints written before a failure or an interruption keep their times.
+            written = {step: path / "pretrained_model" / "model.safetensors" for step, path in checkpoints(run_dir).items()
+                       if (resume_step is None or step > resume_step) and is_complete_checkpoint(path)}
+            timing["segments"].append({"start": start, "offset_s": offset, "checkpoints": {
+                str(step): offset + weights.stat().st_mtime - start for step, weights in written.items()}})
+            timing_file.write_text(json.dumps(timing, indent=1))
+    return checkpoint_seconds(timing)
+
+
+def checkpoint_seconds(timing: dict) -> dict[int, float]:
+    return {int(step): s for segment in timing["segments"] for step, s in segment["checkpoints"].items()}
+
+
+def online_weights(checkpoint: Path) -> Path:
+    """A copy of a moving-average checkpoint's policy that acts with the online weights (the average left out)."""
+    target = checkpoint.parent / "pretrained_model_online"
+    if (target / "model.safetensors").is_file():
+        return target
+    tmp = checkpoint.parent / "pretrained_model_online.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(checkpoint, tmp)
+    state = load_file(str(checkpoint / "model.safetensors"))
+    save_file({k: v for k, v in state.items() if not k.startswith("ema.")}, str(tmp / "model.safetensors"))
+    config = json.loads((tmp / "config.json").read_text())
+    config["use_ema_weights"] = False
+    (tmp / "config.json").write_text(json.dumps(config, indent=4))
+    tmp.rename(target)
+    return target
+
+
+def evaluate(policy_dir: Path, out_dir: Path, eval_seed: int, budget: Budget, threads: int) -> dict:
+    cmd = [str(BIN / "lerobot-eval"), f"--policy.path={policy_dir}", *KITCHEN_ENV_ARGS, "--env.num_subtasks=1",
+           f"--env.episode_length={budget.episode_length}", f"--eval.n_episodes={budget.eval_episodes}",
+           f"--eval.batch_size={budget.eval_batch_size}", "--policy.device=cpu", f"--seed={eval_seed}",
+           f"--output_dir={out_dir}"]
+    done = out_dir / "eval_result.json"
+    if done.is_file() and json.loads(done.read_text())["command"] == cmd:
+        return json.loads(done.read_text())
+    shutil.rmtree(out_dir, ignore_errors=True)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    seconds, _ = run_logged(cmd, out_dir.parent / f"{out_dir.name}.eval.log", threads)
+    eval_info = json.loads((out_dir / "eval_info.json").read_text())
+    successes = [bool(s) for entry in eval_info["per_task"] for s in entry["metrics"]["successes"]]
+    result = {"eval_s": seconds, "episodes": len(successes), "successes": sum(successes),
+              **task_metrics(TASK, eval_info), "command": cmd}
+    done.write_text(json.dumps(result, indent=1))
+    return result
+
+
+def record_demos(work: Path, budget: Budget) -> Path:
+    root = work / "demos"
+    work.mkdir(parents=True, exist_ok=True)
+    if not (root / "meta" / "info.json").is_file():
+        shutil.rmtree(root, ignore_errors=True)
+        run_logged([str(BIN / "msci-record-demos"), "--task", "kitchen", "--num-subtasks", "1", "--episodes",
+                    str(budget.demo_episodes), "--root", str(root), "--repo-id", f"local/{TASK}_curve"],
+                   work / "record.log", threads=1)
+    return root
+
+
+def time_to(points: list[tuple[float, float]], threshold: float) -> float | None:
+    """Minutes of the first point whose success reaches ``threshold``; None if none does."""
+    return next((minutes for minutes, success in points if success >= threshold), None)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--variants", nargs="+", default=["demo", "fast_ema"], choices=sorted(VARIANTS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0])
+    parser.add_argument("--steps", nargs="+", type=int, default=[8000],
+                        help="training steps: one number for every variant, or one per variant")
+    parser.add_argument("--save-every", nargs="+", type=int, default=[1000],
+                        help="checkpoint interval: one for every variant, or one per variant")
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--demo-episodes", type=int, default=80)
+    parser.add_argument("--eval-episodes", type=int, default=50)
+    parser.add_argument("--eval-seed", type=int, default=200_000, help="evaluation seed base; + the training seed")
+    parser.add_argument("--online-at", nargs="*", type=int, default=None,
+                        help="steps at which average-weight variants are also scored with the online weights "
+                             "(default: the last three checkpoints)")
+    parser.add_argument("--num-workers", type=int, default=1, help="lerobot-train's data-loading processes")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads of each training and evaluation")
+    parser.add_argument("--eval-jobs", type=int, default=2,
+                        help="lerobot-eval processes at a time (evaluation is not timed; training runs alone)")
+    parser.add_argument("--train-only", action="store_true", help="train (or resume) every run, evaluate nothing")
+    parser.add_argument("--work-dir", type=Path, default=Path("outputs/learning_curve"))
+    parser.add_argument("--out", type=Path, default=RESULTS / "learning_curve" / "kitchen_one_subtask.md")
+    parser.add_argument("--smoke", action="store_true")
+    args = parser.parse_args(argv)
+    for option in ("steps", "save_every"):
+        if len(getattr(args, option)) not in (1, len(args.variants)):
+            parser.error(f"--{option.replace('_', '-')}: give one value, or one per variant ({len(args.variants)})")
+    budget = SMOKE if args.smoke else Budget(args.steps[0], args.save_every[0], args.batch_size, args.demo_episodes,
+                                             args.eval_episodes, min(10, args.eval_episodes), args.num_workers)
+    budgets = {name: budget if args.smoke else replace(budget, steps=args.steps[i % len(args.steps)],
+                                                       save_every=args.save_every[i % len(args.save_every)])
+               for i, name in enumerate(args.variants)}
+    demos = record_demos(args.work_dir, budget)
+    runs = {}
+    for name in tqdm(args.variants, desc="variants"):
+        for seed in args.seeds:
+            runs[(name, seed)] = train(name, VARIANTS[name], seed, demos, args.work_dir, budgets[name], args.threads)
+    if args.train_only:
+        return 0
+
+    points = {}  # (label, seed) -> [(step, minutes, result)]
+    jobs = []
+    for (name, seed), seconds in runs.items():
+        steps = sorted(seconds)
+        online_at = set(steps[-3:] if args.online_at is None else args.online_at)
+        for step in steps:
+            checkpoint = args.work_dir / "train" / name / f"seed{seed}" / "checkpoints" / f"{step:06d}" / "pretrained_model"
+            jobs.append((name, seed, step, checkpoint))
+            if VARIANTS[name].has_ema and step in online_at:
+                jobs.append((f"{name} (online weights)", seed, step, checkpoint))
+
+    def evaluate_job(job):
+        label, seed, step, checkpoint = job
+        policy = online_weights(checkpoint) if label.endswith("(online weights)") else checkpoint
+        out_dir = args.work_dir / "eval" / label.replace(" ", "_").replace("(", "").replace(")", "") / f"seed{seed}" / f"{step:06d}"
+        return evaluate(policy, out_dir, args.eval_seed + seed, budget, args.threads)
+
+    with ThreadPoolExecutor(args.eval_jobs) as pool:
+        results = list(tqdm(pool.map(evaluate_job, jobs), total=len(jobs), desc="lerobot-eval"))
+    for (label, seed, step, _), result in zip(jobs, results, strict=True):
+        name = label.split(" ")[0]
+        points.setdefault((label, seed), []).append((step, runs[(name, seed)][step] / 60, result))
+    write_report(args, budgets, points, argv)
+    return 0
+
+
+def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str] | None) -> None:
+    labels = list(dict.fromkeys(label for label, _ in points))
+    seeds = sorted({seed for _, seed in points})
+    command = "python benchmarks/learning_curve.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    budget = next(iter(budgets.values()))
+    lines = header_lines("Learning curves: one-subtask Kitchen, p1 at 1 NFE", args.smoke, command, [
+        "budget: " + "; ".join(f"{name} {b.steps} steps (a checkpoint every {b.save_every})" for name, b in budgets.items())
+        + f", batch {budget.batch_size}, cosine learning rate over each run's steps; {budget.num_workers} "
+        f"data-loading worker(s), {args.threads} torch thread(s) per process, each training alone on the machine",
+        f"demos: {budget.demo_episodes} scripted-expert episodes requested (`msci-record-demos --num-subtasks 1`)",
+        f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "
+        f"--seed {args.eval_seed} + training seed (never used to choose settings); training seeds {seeds}",
+        "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",
+    ])
+    lines += ["| variant | lerobot-train arguments added |", "|---|---|"]
+    for name in dict.fromkeys(label.split(" ")[0] for label in labels):
+        lines.append(f"| {name} | `{' '.join(VARIANTS[name].train_args) or '(none)'}` — {VARIANTS[name].description} |")
+    lines += ["", "## Success (p1) per checkpoint", "",
+              "| variant | step | minutes (mean over seeds) | p1 per seed | p1 mean |", "|---|---|---|---|---|"]
+    curves_minutes, curves_steps, raw = {}, {}, {}
+    for label in labels:
+        by_step = {}
+        for seed in seeds:
+            for step, minutes, result in points.get((label, seed), []):
+                by_step.setdefault(step, []).append((minutes, result["p1"], seed, result))
+        xs_m, xs_s, means, stds = [], [], [], []
+        for step in sorted(by_step):
+            rows = by_step[step]
+            p1 = [r[1] for r in rows]
+            minutes = statistics.fmean(r[0] for r in rows)
+            mean, std = statistics.fmean(p1), statistics.pstdev(p1) if len(p1) > 1 else 0.0
+            lines.append(f"| {label} | {step} | {minutes:.1f} | {' / '.join(f'{v:.2f}' for v in p1)} | {mean:.2f} |")
+            xs_m.append(minutes), xs_s.append(step), means.append(mean), stds.append(std)
+            raw.setdefault(label, {})[step] = [{"seed": r[2], "minutes": r[0], **r[3]} for r in rows]
+        curves_minutes[label] = (xs_m, means, stds)
+        curves_steps[label] = (xs_s, means, stds)
+    lines += ["", "## Time to mastery (minutes of this CPU until the mean p1 over seeds first reaches it)", "",
+              "| variant | " + " | ".join(f"p1 ≥ {t}" for t in THRESHOLDS) + f" | p1, mean of the last {FINAL_POINTS} "
+              "checkpoints |", "|---|" + "---|" * (len(THRESHOLDS) + 1)]
+    for label in labels:
+        xs, means, _ = curves_minutes[label]
+        budget_minutes = max(xs) if xs else 0.0
+        cells = [time_to(list(zip(xs, means)), t) for t in THRESHOLDS]
+        lines.append(f"| {label} | " + " | ".join(f"{c:.1f}" if c is not None else f"not within {budget_minutes:.0f}"
+                                                  for c in cells) + f" | {statistics.fmean(means[-FINAL_POINTS:]):.2f} |")
+    stem = args.out.with_suffix("")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    line_chart(curves_minutes, "training wall-clock (min, 2-core CPU)", "p1 at 1 NFE", "One-subtask Kitchen",
+               Path(f"{stem}_vs_minutes.png"), ylim=(0, 1))
+    line_chart(curves_steps, "training steps", "p1 at 1 NFE", "One-subtask Kitchen", Path(f"{stem}_vs_steps.png"),
+               ylim=(0, 1))
+    lines += ["", f"Plots: `{stem.name}_vs_minutes.png`, `{stem.name}_vs_steps.png`."]
+    write_results(args.out, lines, {"budgets": {name: vars(b) for name, b in budgets.items()}, "points": raw})
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

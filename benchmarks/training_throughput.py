@@ -1,0 +1,147 @@
+"""Samples per second of lerobot-train's loop (LeRobot's dataset, sampler, data loader and pre-processor, the policy's
+forward and backward pass, AdamW and `update()`), per policy setting and per split of the CPU between torch threads
+and data-loading workers.
+
+    python benchmarks/training_throughput.py --dataset-root outputs/demo/demos_1_subtasks
+    python benchmarks/training_throughput.py --smoke      # seconds; what the test suite runs
+
+Each row times `--steps` training steps after `--warmup` ones, three ways: the whole loop (what lerobot-train
+gets), the data loader alone and the training step alone on one cached batch. Run it alone on the machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import torch
+from lerobot.datasets.factory import resolve_delta_timestamps
+from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+from lerobot.datasets.sampler import EpisodeAwareSampler
+from lerobot.policies.factory import make_policy, make_pre_post_processors
+from tqdm import tqdm
+
+from learning_curve import DEMO_TRAIN_ARGS, EMA, FAST
+from report import bar_chart, header_lines, write_results
+
+from lerobot_policy_msci import MsciConfig
+
+RESULTS = Path(__file__).parent / "results"
+SETTINGS = {
+    "demo": (),
+    "demo, 2 actions per token": ("--policy.actions_per_token=2",),
+    "demo, 1 observation step": ("--policy.n_obs_steps=1",),
+    "fast": FAST,
+    "fast + weight average": (*FAST, *EMA),
+    "fast, 4 actions per token": ("--policy.n_obs_steps=1", "--policy.actions_per_token=4"),
+}
+# (torch threads in the training process, data-loading worker processes)
+SPLITS = ((1, 1), (2, 0), (1, 2), (2, 1))
+
+
+def policy_config(args: tuple[str, ...]) -> MsciConfig:
+    kwargs = {}
+    for arg in (*DEMO_TRAIN_ARGS, *args):
+        key, value = arg.removeprefix("--policy.").split("=", 1)
+        if key == "type":
+            continue
+        field_type = type(getattr(MsciConfig, key))
+        kwargs[key] = value.lower() == "true" if field_type is bool else field_type(value)
+    return MsciConfig(device="cpu", push_to_hub=False, **kwargs)
+
+
+def measure(name: str, args: tuple[str, ...], threads: int, workers: int, root: Path, batch_size: int,
+            warmup: int, steps: int) -> dict:
+    torch.set_num_threads(threads)
+    cfg = policy_config(args)
+    meta = LeRobotDatasetMetadata("local/throughput", root=root)
+    dataset = LeRobotDataset("local/throughput", root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta))
+    policy = make_policy(cfg, ds_meta=meta).train()
+    preprocessor, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
+    optimizer = cfg.get_optimizer_preset().build(policy.get_optim_params())
+    sampler = EpisodeAwareSampler(meta.episodes["dataset_from_index"], meta.episodes["dataset_to_index"],
+                                  drop_n_last_frames=cfg.drop_n_last_frames, shuffle=True, seed=0)
+    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, sampler=sampler, num_workers=workers,
+                                         drop_last=True, persistent_workers=workers > 0)
+
+    def batches():
+        while True:
+            yield from loader
+
+    def train_step(batch):
+        loss, _ = policy.forward(batch)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.optimizer_grad_clip_norm)
+        optimizer.step()
+        optimizer.zero_grad()
+        policy.update()
+
+    stream = batches()
+    step_s = []
+    for i in range(warmup + steps):
+        start = time.perf_counter()
+        train_step(preprocessor(next(stream)))
+        if i >= warmup:
+            step_s.append(time.perf_counter() - start)
+    data_s = []
+    for _ in range(steps):
+        start = time.perf_counter()
+        next(stream)
+        data_s.append(time.perf_counter() - start)
+    cached = preprocessor(next(stream))
+    compute_s = []
+    for _ in range(steps):
+        start = time.perf_counter()
+        train_step(cached)
+        compute_s.append(time.perf_counter() - start)
+    del stream, loader
+    return {"setting": name, "threads": threads, "workers": workers,
+            "samples_per_s": batch_size / statistics.fmean(step_s),
+            "data_samples_per_s": batch_size / statistics.fmean(data_s),
+            "step_samples_per_s": batch_size / statistics.fmean(compute_s),
+            "raw_step_s": step_s, "raw_data_s": data_s, "raw_compute_s": compute_s}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--dataset-root", type=Path, required=False,
+                        help="a one-subtask Kitchen demo dataset (msci-record-demos --task kitchen --num-subtasks 1)")
+    parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--warmup", type=int, default=10)
+    parser.add_argument("--steps", type=int, default=40)
+    parser.add_argument("--out", type=Path, default=RESULTS / "training_throughput" / "kitchen_one_subtask.md")
+    parser.add_argument("--smoke", action="store_true")
+    args = parser.parse_args(argv)
+    if args.dataset_root is None:
+        parser.error("--dataset-root is required")
+    splits = SPLITS[:1] if args.smoke else SPLITS
+    settings = args.settings[:2] if args.smoke else args.settings
+    batch_size, warmup, steps = (4, 1, 2) if args.smoke else (args.batch_size, args.warmup, args.steps)
+    rows = [measure(name, SETTINGS[name], threads, workers, args.dataset_root, batch_size, warmup, steps)
+            for name in tqdm(settings, desc="settings") for threads, workers in splits]
+    lines = header_lines("Training throughput: samples per second of lerobot-train's loop", args.smoke,
+                         "python benchmarks/training_throughput.py " + " ".join(argv if argv is not None else []), [
+        f"dataset: `{args.dataset_root}`; batch {batch_size}; {warmup} warm-up steps, then {steps} timed",
+        "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",
+    ])
+    lines += ["| setting | arguments added | torch threads | data workers | samples/s (loop) | samples/s (data "
+              "loader alone) | samples/s (training step alone) |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['setting']} | `{' '.join(SETTINGS[r['setting']]) or '(none)'}` | {r['threads']} | "
+                     f"{r['workers']} | {r['samples_per_s']:.0f} | {r['data_samples_per_s']:.0f} | "
+                     f"{r['step_samples_per_s']:.0f} |")
+    best = {}
+    for r in rows:
+        best[r["setting"]] = max(best.get(r["setting"], 0.0), r["samples_per_s"])
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    bar_chart(best, None, "samples / s (best split)", "lerobot-train loop, one-subtask Kitchen", args.out.with_suffix(".png"))
+    lines += ["", f"Plot: `{args.out.with_suffix('.png').name}` (each setting's best split)."]
+    write_results(args.out, lines, {"rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
