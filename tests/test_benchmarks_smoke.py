@@ -491,7 +491,7 @@ def test_training_throughput_smoke_times_the_loop_the_loader_and_the_step(tmp_pa
     import training_throughput
 
     out = tmp_path / "throughput.md"
-    assert training_throughput.main(["--smoke", "--dataset-root", str(state_image_dataset), "--out", str(out)]) == 0
+    assert training_throughput.main(["--smoke", "--dataset-root", str(state_image_dataset.root), "--out", str(out)]) == 0
     text = out.read_text()
     assert "| demo | `(none)` | 1 | 1 |" in text and "| demo, 2 actions per token | `--policy.actions_per_token=2` | 1 | 1 |" in text
     rows = json.loads(out.with_suffix(".json").read_text())["rows"]
