@@ -143,7 +143,7 @@ def train(name: str, variant: Variant, seed: int, demos: Path, work: Path, budge
     timing_file = run_dir.parent / f"seed{seed}.timing.json"
     cmd = train_command(variant, seed, demos, run_dir, budget)
     timing = json.loads(timing_file.read_text()) if timing_file.is_file() else {"command": cmd, "segments": []}
-    if timing["command"] != cmd:
+    if timing["command"][1:] != cmd[1:]:  # the same arguments; the executable's path may differ
         raise SystemExit(f"{run_dir} was trained by another command than this invocation's; use another "
                          f"--work-dir or delete it.\n  run: {' '.join(timing['command'])}\n  now: {' '.join(cmd)}")
     resume_step = drop_partial_checkpoints(run_dir)
@@ -162,7 +162,8 @@ def train(name: str, variant: Variant, seed: int, demos: Path, work: Path, budge
             run_logged(run_cmd, log, threads)
         finally:
             # Checkpoints written before a failure or an interruption keep their times.
-            written = {step: path / "pretrained_model" / "model.safetensors" for step, path in checkpoints(run_dir).items()
+            written = {step: path / "pretrained_model" / "model.safetensors"
+                       for step, path in checkpoints(run_dir).items()
                        if (resume_step is None or step > resume_step) and is_complete_checkpoint(path)}
             timing["segments"].append({"start": start, "offset_s": offset, "checkpoints": {
                 str(step): offset + weights.stat().st_mtime - start for step, weights in written.items()}})
@@ -197,7 +198,7 @@ def evaluate(policy_dir: Path, out_dir: Path, eval_seed: int, budget: Budget, th
            f"--eval.batch_size={budget.eval_batch_size}", "--policy.device=cpu", f"--seed={eval_seed}",
            f"--output_dir={out_dir}"]
     done = out_dir / "eval_result.json"
-    if done.is_file() and json.loads(done.read_text())["command"] == cmd:
+    if done.is_file() and json.loads(done.read_text())["command"][1:] == cmd[1:]:
         return json.loads(done.read_text())
     shutil.rmtree(out_dir, ignore_errors=True)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -272,7 +273,8 @@ def main(argv: list[str] | None = None) -> int:
         steps = sorted(seconds)
         online_at = set(steps[-3:] if args.online_at is None else args.online_at)
         for step in steps:
-            checkpoint = args.work_dir / "train" / name / f"seed{seed}" / "checkpoints" / f"{step:06d}" / "pretrained_model"
+            checkpoint = args.work_dir / "train" / name / f"seed{seed}" / "checkpoints" / f"{step:06d}"
+            checkpoint = checkpoint / "pretrained_model"
             jobs.append((name, seed, step, checkpoint))
             if VARIANTS[name].has_ema and step in online_at:
                 jobs.append((f"{name} (online weights)", seed, step, checkpoint))
@@ -280,7 +282,8 @@ def main(argv: list[str] | None = None) -> int:
     def evaluate_job(job):
         label, seed, step, checkpoint = job
         policy = online_weights(checkpoint) if label.endswith("(online weights)") else checkpoint
-        out_dir = args.work_dir / "eval" / label.replace(" ", "_").replace("(", "").replace(")", "") / f"seed{seed}" / f"{step:06d}"
+        label_dir = label.replace(" ", "_").replace("(", "").replace(")", "")
+        out_dir = args.work_dir / "eval" / label_dir / f"seed{seed}" / f"{step:06d}"
         return evaluate(policy, out_dir, args.eval_seed + seed, budget, args.threads)
 
     with ThreadPoolExecutor(args.eval_jobs) as pool:
@@ -329,7 +332,7 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
         curves_minutes[label] = (xs_m, means, stds)
         curves_steps[label] = (xs_s, means, stds)
     lines += ["", "## Time to mastery (minutes of this CPU until the mean p1 over seeds first reaches it)", "",
-              "| variant | " + " | ".join(f"p1 ≥ {t}" for t in THRESHOLDS) + f" | p1, mean of the last {FINAL_POINTS} "
+              "| variant | " + " | ".join(f"p1 ≥ {t}" for t in THRESHOLDS) + f" | p1, mean of the last (up to) {FINAL_POINTS} "
               "checkpoints |", "|---|" + "---|" * (len(THRESHOLDS) + 1)]
     for label in labels:
         xs, means, _ = curves_minutes[label]

@@ -1,9 +1,9 @@
 """An exponential moving average of a network's weights, for evaluation and rollout.
 
 The decay follows Diffusion Policy's EMA (diffusers' ``EMAModel`` with warm-up, which LeRobot's
-trainer-level EMA also wraps): after n updates the next one uses
+trainer-level EMA also wraps): after n earlier updates the next one uses
 
-    decay = clamp(1 − (1 + (n − 1))^(−power), 0, max_decay),   decay = 0 for n <= 1,
+    decay = min(1 − n^(−power), max_decay),   and 0 (a copy) for n <= 1,
 
 so the average starts as a copy of the weights and its horizon grows with training (power 0.75:
 a memory of about 180 steps after 1,000 updates, 400 after 3,000), up to 1 / (1 − max_decay).
@@ -19,16 +19,15 @@ from torch import nn
 
 def ema_decay(updates_done: int, power: float, max_decay: float) -> float:
     """The decay of the update that follows ``updates_done`` earlier ones."""
-    step = updates_done - 1
-    if step <= 0:
+    if updates_done <= 1:
         return 0.0
-    return min(1.0 - (1.0 + step) ** -power, max_decay)
+    return min(1.0 - updates_done ** -power, max_decay)
 
 
 class WeightAverage(nn.Module):
     """A frozen copy of ``network`` whose parameters follow the online ones' moving average.
 
-    Buffers (the codebook, step counters) are copied, not averaged. The update counter is a buffer, so
+    Buffers (msci's codebook) are copied, not averaged. The update counter is a buffer, so
     a checkpoint resumes the schedule where it stopped.
     """
 

@@ -1,11 +1,11 @@
 """UDiT1d: a U-shaped 1-D diffusion transformer over an action chunk.
 
-One token per ``actions_per_token`` consecutive time steps of the chunk (one per step by default). The blocks are DiT blocks (self-attention with rotary
-position encoding, then an MLP), each conditioned by adaLN-Zero on the sum of embeddings of
-the flow time t, the step size d and the observation features. The network is U-shaped in
-the U-ViT sense: each encoder block's output is carried by a long skip connection to its
-mirror decoder block, which fuses it with a linear layer. The output projection is
-zero-initialised, so training starts from v = 0.
+One token per ``actions_per_token`` consecutive time steps of the chunk (one by default, as in the
+paper). The blocks are DiT blocks (self-attention with rotary position encoding, then an MLP), each
+conditioned by adaLN-Zero on the sum of embeddings of the flow time t, the step size d and the
+observation features. The network is U-shaped in the U-ViT sense: each encoder block's output is
+carried by a long skip connection to its mirror decoder block, which fuses it with a linear layer.
+The output projection is zero-initialised, so training starts from v = 0.
 
 This is the architecture of the authors' earlier UDiT1d without its sliding decoder, as the
 MSCI paper uses it; no public code exists, so this is a clean implementation of that

@@ -441,7 +441,7 @@ def test_learning_curve_smoke_trains_resumes_and_scores_average_and_online_weigh
     text = out.read_text()
     assert "| fast_ema | 2 |" in text and "| fast_ema | 4 |" in text
     assert "| fast_ema (online weights) | 4 |" in text
-    assert "| variant | p1 ≥ 0.5 | p1 ≥ 0.8 | p1 ≥ 0.95 | p1, mean of the last 3 checkpoints |" in text
+    assert "| variant | p1 ≥ 0.5 | p1 ≥ 0.8 | p1 ≥ 0.95 | p1, mean of the last (up to) 3 checkpoints |" in text
     raw = json.loads(out.with_suffix(".json").read_text())["points"]
     assert all(r[0]["episodes"] == 1 for r in raw["fast_ema"].values())
     for plot in ("curve_vs_minutes.png", "curve_vs_steps.png"):

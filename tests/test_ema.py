@@ -9,7 +9,7 @@ from test_policy import _frame, _policy, _train_batch
 
 
 def test_decay_follows_diffusion_policys_warm_up_and_cap():
-    # The first two updates copy; then 1 - (1 + step)^-power with step = updates done - 1.
+    # The first two updates copy; then 1 - n^-power after n updates.
     assert ema_decay(0, 0.75, 0.9999) == 0.0
     assert ema_decay(1, 0.75, 0.9999) == 0.0
     assert ema_decay(2, 0.75, 0.9999) == pytest.approx(1 - 2 ** -0.75)
