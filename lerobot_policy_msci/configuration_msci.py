@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
@@ -10,6 +11,8 @@ from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
 
 from .aga import GRADIENT_MODES
 from .shortcut import CONSISTENCY_SCHEDULES
+
+logger = logging.getLogger(__name__)
 
 # "msci" is the method; the other two are the baselines it is compared with, on the same network.
 TRAINING_OBJECTIVES = ("msci", "flow_matching", "meanflow")
@@ -343,6 +346,10 @@ class MsciConfig(PreTrainedConfig):
             raise ValueError(f"msci needs an 'action' output feature; got output features {list(self.output_features)}")
         if len(self.action_feature.shape) != 1:
             raise ValueError(f"action: expected a 1-D action vector, got shape {self.action_feature.shape}")
+        empty = [(key, tuple(ft.shape)) for key, ft in {**self.input_features, **self.output_features}.items()
+                 if 0 in tuple(ft.shape)]
+        if empty:
+            raise ValueError(f"{empty[0][0]}: expected a feature with at least one element, got shape {empty[0][1]}")
         if not self.state_features and not self.image_features:
             raise ValueError(
                 "msci needs at least one state ('observation.state' or 'observation.environment_state') or image "
@@ -392,4 +399,8 @@ class MsciConfig(PreTrainedConfig):
 
 def _require(ok: bool, name: str, allowed: str, got) -> None:
     if not ok:
-        raise ValueError(f"MsciConfig.{name} must be {allowed}; got {got!r}")
+        message = f"MsciConfig.{name} must be {allowed}; got {got!r}"
+        # lerobot-train's parser (draccus) replaces this error with "Couldn't instantiate class MsciConfig"; the
+        # log line is how the field reaches the user.
+        logger.error(message)
+        raise ValueError(message)

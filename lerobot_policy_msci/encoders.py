@@ -126,6 +126,13 @@ class ObservationEncoder(nn.Module):
                 f"every image key needs a modality: image keys {sorted(image_shapes)}, "
                 f"modality keys {sorted(image_modalities)}"
             )
+        by_module_key: dict[str, list[str]] = {}
+        for key in [*state_dims, *image_shapes]:
+            by_module_key.setdefault(_module_key(key), []).append(key)
+        collisions = [keys for keys in by_module_key.values() if len(keys) > 1]
+        if collisions:
+            raise ValueError(f"observation features {collisions[0]} would share one encoder (their names differ "
+                             "only by '.' against '__'); rename one with --rename_map")
         self.state_keys = list(state_dims)
         self.image_keys = list(image_shapes)
         self.image_shapes = {key: tuple(shape) for key, shape in image_shapes.items()}

@@ -30,6 +30,7 @@ from .configuration_msci import MsciConfig
 from .ema import WeightAverage
 from .encoders import ObservationEncoder
 from .meanflow import meanflow_loss, sample_meanflow_times
+from .processor_msci import check_stats_are_finite
 from .shortcut import (
     consistency_step_count,
     euler_sample,
@@ -42,6 +43,10 @@ from .shortcut import (
 from .udit1d import UDiT1d
 
 ACTION_IS_PAD = "action_is_pad"
+# With on_nonfinite_batch="skip", training stops once more than this share of its batches (after the first
+# few) were skipped: then the data or its normalization statistics are broken, not one batch.
+MAX_SKIPPED_BATCH_SHARE = 0.05
+SKIPS_ALLOWED_ANYWAY = 10
 
 
 class MsciPolicy(PreTrainedPolicy):
@@ -52,7 +57,7 @@ class MsciPolicy(PreTrainedPolicy):
 
     def __init__(self, config: MsciConfig, dataset_stats=None, dataset_meta=None, **kwargs):
         """``dataset_stats`` and ``dataset_meta`` are passed by ``make_policy``; normalization happens in
-        the processor pipeline, so they are not needed here."""
+        the processor pipeline, but non-finite statistics are refused here, before any training."""
         if not isinstance(config, MsciConfig):
             raise TypeError(
                 f"MsciPolicy needs an MsciConfig (policy type 'msci'), got {type(config).__name__} "
@@ -60,6 +65,8 @@ class MsciPolicy(PreTrainedPolicy):
             )
         super().__init__(config)
         config.validate_features()
+        if dataset_stats is not None:
+            check_stats_are_finite(config, dataset_stats)
         self.config = config
         self.model = MsciModel(config)
         # The moving average of the weights that inference uses; training updates the online model.
@@ -79,6 +86,8 @@ class MsciPolicy(PreTrainedPolicy):
         # and saved with the weights, so a resumed run draws exactly the noise it would have drawn.
         self.register_buffer("noise_seed", torch.randint(0, 2**62, (), dtype=torch.int64))
         self._queues: dict[str, deque] = {}
+        self._training_batches = 0
+        self._skipped_batches = 0
         self.reset()
 
     @classmethod
@@ -165,8 +174,22 @@ class MsciPolicy(PreTrainedPolicy):
 
     def _chunk(self, observations: dict[str, Tensor], noise: Tensor | None) -> Tensor:
         actions = self.inference_model.generate(observations, self.config.num_inference_steps, noise)
+        if not torch.isfinite(actions).all():
+            raise ValueError(f"msci: the generated actions are not finite; {self._nonfinite_cause(observations)}")
         start = self.config.n_obs_steps - 1
         return actions[:, start:start + self.config.n_action_steps]
+
+    def _nonfinite_cause(self, observations: dict[str, Tensor]) -> str:
+        """Why a chunk came out NaN or inf: broken weights, or an observation far outside the training range."""
+        prefix = "model." if self.ema is None else "ema.average."  # the names in model.safetensors
+        broken = [prefix + name for name, tensor in self.inference_model.state_dict().items()
+                  if tensor.is_floating_point() and not torch.isfinite(tensor).all()]
+        if broken:
+            return (f"the checkpoint's weights are: {len(broken)} tensor(s) hold NaN or inf, e.g. {broken[:5]}. "
+                    "Use an earlier checkpoint")
+        key, x = max(observations.items(), key=lambda item: float(item[1].abs().max()))
+        return (f"the weights are finite; the largest normalized observation is {float(x.abs().max()):.3g}, in {key} "
+                "(the training data's are of order 1 after normalization). Check that sensor and its units")
 
     def _is_single_frame(self, batch: dict[str, Tensor]) -> bool:
         self._check_keys(batch, allow_extra=False)
@@ -199,7 +222,7 @@ class MsciPolicy(PreTrainedPolicy):
         self._check_keys(batch, allow_extra)
         observations = {}
         for key in self.observation_keys:
-            x = batch[key]
+            x = _with_feature_dim(batch[key], self._feature_shape(key))
             n_feature_dims = len(self._feature_shape(key))
             if self.config.n_obs_steps == 1 and x.dim() == n_feature_dims + 1:
                 x = x.unsqueeze(1)
@@ -233,6 +256,8 @@ class MsciPolicy(PreTrainedPolicy):
         if ACTION not in batch:
             raise KeyError("msci: the training batch has no 'action'")
         actions = batch[ACTION]
+        if self.config.action_feature.shape == (1,) and actions.dim() == 2:
+            actions = actions.unsqueeze(-1)  # LeRobot's datasets return a size-1 action as (B, horizon)
         expected = (self.config.horizon, self.config.action_feature.shape[0])
         if actions.dim() != 3 or tuple(actions.shape[1:]) != expected:
             raise ValueError(f"action: expected shape (B, horizon, action_dim) = (B, {expected[0]}, {expected[1]}), "
@@ -240,6 +265,8 @@ class MsciPolicy(PreTrainedPolicy):
         action_is_pad = batch.get(ACTION_IS_PAD) if self.config.do_mask_loss_for_padding else None
         if self.config.do_mask_loss_for_padding and action_is_pad is None:
             raise KeyError("msci: do_mask_loss_for_padding=True needs 'action_is_pad' in the batch")
+        if torch.is_grad_enabled() and self.training:
+            self._training_batches += 1
         nonfinite = [key for key, x in {**observations, ACTION: actions}.items() if not torch.isfinite(x).all()]
         # Every process must take the same path, or the others would wait forever in AGA's all-reduce.
         if on_any_process(bool(nonfinite), actions.device):
@@ -247,6 +274,11 @@ class MsciPolicy(PreTrainedPolicy):
                                          if nonfinite else "another process's training batch contains NaN or inf")
 
         training = torch.is_grad_enabled() and self.training
+        if self.config.training_objective == "msci" and actions.shape[0] == 1:
+            # LeRobot keeps an epoch's short last batch; a one-sample batch serves both losses.
+            observations = {key: x.repeat_interleave(2, dim=0) for key, x in observations.items()}
+            actions = actions.repeat_interleave(2, dim=0)
+            action_is_pad = None if action_is_pad is None else action_is_pad.repeat_interleave(2, dim=0)
         generator = self._training_generator()
         step_count = consistency_step_count(self.config.consistency_schedule, int(self.training_step),
                                             self.config.consistency_schedule_steps, generator)
@@ -280,6 +312,11 @@ class MsciPolicy(PreTrainedPolicy):
         (AGA, step counter) untouched."""
         if self.config.on_nonfinite_batch == "raise":
             raise ValueError(f"msci: {problem}. Set --policy.on_nonfinite_batch=skip to skip such batches.")
+        self._skipped_batches += 1
+        if self._skipped_batches > max(SKIPS_ALLOWED_ANYWAY, MAX_SKIPPED_BATCH_SHARE * self._training_batches):
+            raise ValueError(f"msci: {self._skipped_batches} of {self._training_batches} training batches were "
+                             f"skipped (latest: {problem}); more than {MAX_SKIPPED_BATCH_SHARE:.0%} means the "
+                             "dataset or its normalization statistics are broken, not one batch")
         params = self.trainable_parameters()
         # Zero gradients for every parameter; LeRobot's loop still calls optimizer.step().
         zero = sum((p * 0.0).sum() for p in params)
@@ -421,6 +458,13 @@ class MsciModel(nn.Module):
         if self.config.consistency_loss_reduction == "mean":
             loss_mc = loss_mc / n_levels
         return {"loss_fm": loss_fm, "loss_mc": loss_mc}
+
+
+def _with_feature_dim(x: Tensor, shape: tuple[int, ...]) -> Tensor:
+    """LeRobot's datasets return a feature of shape (1,) without that dimension: (B,) or (B, T)."""
+    if shape == (1,) and (x.dim() == 1 or (x.dim() == 2 and x.shape[-1] != 1)):
+        return x.unsqueeze(-1)
+    return x
 
 
 def consistency_batch_size(batch_size: int, fraction: float) -> int:

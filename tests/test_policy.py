@@ -150,10 +150,14 @@ def test_state_only_policy_and_padding_mask():
         policy(batch)
 
 
-def test_training_batch_of_one_is_rejected():
+def test_training_batch_of_one_serves_both_losses():
+    # LeRobot keeps an epoch's short last batch: one sample must train, not end the run.
     policy = _policy().train()
-    with pytest.raises(ValueError, match="at least 2 samples"):
-        policy(_train_batch(policy, batch_size=1))
+    loss, info = policy(_train_batch(policy, batch_size=1))
+    loss.backward()
+    assert torch.isfinite(loss) and info["loss_fm"] > 0 and "loss_mc" in info
+    assert int(policy.training_step) == 1
+    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in policy.model.velocity.parameters())
 
 
 def test_ema_targets_follow_the_online_network():
