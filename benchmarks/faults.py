@@ -394,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(f"| {name} | {case.fault} | {case.tried_through} | {'works' if outcome.worked else 'error'}: "
                     f"{detail} | {'yes' if held else '**no**'} |")
     lines = header_lines("Faults tried as a hostile user would, and what each now gets", False,
-                         "python benchmarks/faults.py " + " ".join(argv or []),
+                         "python benchmarks/faults.py " + " ".join(sys.argv[1:] if argv is None else argv),
                          ["each case builds its own toy dataset or checkpoint; lerobot-train runs use a small "
                           "network (" + " ".join(SMALL) + ")"])
     lines += ["| case | fault | tried through | what the user now gets | holds |", "|---|---|---|---|---|", *rows]

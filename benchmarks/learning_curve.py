@@ -192,10 +192,13 @@ def online_weights(checkpoint: Path) -> Path:
     return target
 
 
-def evaluate(policy_dir: Path, out_dir: Path, eval_seed: int, budget: Budget, threads: int) -> dict:
+def evaluate(policy_dir: Path, out_dir: Path, eval_seed: int, budget: Budget, threads: int,
+             policy_args: tuple[str, ...] = ()) -> dict:
+    """lerobot-eval of one checkpoint (``policy_args``: inference overrides such as --policy.n_action_steps=8),
+    or its cached result when it was run with the same arguments."""
     cmd = [str(BIN / "lerobot-eval"), f"--policy.path={policy_dir}", *KITCHEN_ENV_ARGS, "--env.num_subtasks=1",
            f"--env.episode_length={budget.episode_length}", f"--eval.n_episodes={budget.eval_episodes}",
-           f"--eval.batch_size={budget.eval_batch_size}", "--policy.device=cpu", f"--seed={eval_seed}",
+           f"--eval.batch_size={budget.eval_batch_size}", "--policy.device=cpu", *policy_args, f"--seed={eval_seed}",
            f"--output_dir={out_dir}"]
     done = out_dir / "eval_result.json"
     if done.is_file() and json.loads(done.read_text())["command"][1:] == cmd[1:]:

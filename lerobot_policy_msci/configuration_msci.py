@@ -140,6 +140,10 @@ class MsciConfig(PreTrainedConfig):
         codebook_seed: Seed of the codebook. The codebook itself is saved with the weights.
         num_inference_steps: Euler steps at inference, each conditioned on d = 1/N (on d = 0 for the
             "flow_matching" objective). 1 is one-step (1 NFE).
+        temporal_ensemble_coeff: ACT's temporal ensembling (LeRobot's ACTTemporalEnsembler): a new chunk
+            at every control step, and each executed action the mean of every chunk's prediction for that
+            step, weighted exp(-coeff·i) with i = 0 the oldest (ACT uses 0.01). Needs n_action_steps = 1.
+            None executes n_action_steps actions of each chunk.
 
         do_mask_loss_for_padding: Leave copy-padded actions past the episode end out of the losses.
         on_nonfinite_batch: What a training batch with NaN or inf (or non-finite losses) does: "raise" stops
@@ -226,6 +230,7 @@ class MsciConfig(PreTrainedConfig):
     codebook_size: int = 1024
     codebook_seed: int = 0
     num_inference_steps: int = 1
+    temporal_ensemble_coeff: float | None = None
 
     # Loss.
     do_mask_loss_for_padding: bool = False
@@ -316,6 +321,9 @@ class MsciConfig(PreTrainedConfig):
 
         _require(self.codebook_size >= 0, "codebook_size", ">= 0 (0 disables the codebook)", self.codebook_size)
         _require(self.num_inference_steps >= 1, "num_inference_steps", ">= 1", self.num_inference_steps)
+        _require(self.temporal_ensemble_coeff is None or self.n_action_steps == 1, "n_action_steps",
+                 f"1 with temporal_ensemble_coeff={self.temporal_ensemble_coeff} (a new chunk every step)",
+                 self.n_action_steps)
         _require(self.on_nonfinite_batch in ("raise", "skip"), "on_nonfinite_batch", 'one of ["raise", "skip"]',
                  self.on_nonfinite_batch)
 

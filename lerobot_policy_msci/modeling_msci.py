@@ -18,6 +18,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file as load_safetensors_file
 from torch import Tensor, nn
 
+from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import populate_queues
 from lerobot.utils.device_utils import resolve_safetensors_device
@@ -88,6 +89,10 @@ class MsciPolicy(PreTrainedPolicy):
         self._queues: dict[str, deque] = {}
         self._training_batches = 0
         self._skipped_batches = 0
+        self.temporal_ensembler = (
+            ACTTemporalEnsembler(config.temporal_ensemble_coeff, config.horizon - config.n_obs_steps + 1)
+            if config.temporal_ensemble_coeff is not None else None
+        )
         self.reset()
 
     @classmethod
@@ -140,6 +145,8 @@ class MsciPolicy(PreTrainedPolicy):
         """Clear the observation history and the action queue; call on every env reset."""
         self._queues = {key: deque(maxlen=self.config.n_obs_steps) for key in self.observation_keys}
         self._queues[ACTION] = deque(maxlen=self.config.n_action_steps)
+        if self.temporal_ensembler is not None:
+            self.temporal_ensembler.reset()
 
     # ----------------------------------------------------------------------------- inference
 
@@ -160,8 +167,11 @@ class MsciPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
-        """One action per call; a new chunk is generated every ``n_action_steps`` calls."""
+        """One action per call; a new chunk is generated every ``n_action_steps`` calls (every call, ensembled
+        with the earlier chunks, under temporal ensembling)."""
         self._observe(batch)
+        if self.temporal_ensembler is not None:
+            return self.temporal_ensembler.update(self._chunk(self._history(), noise, self.config.horizon))
         if len(self._queues[ACTION]) == 0:
             actions = self._chunk(self._history(), noise)
             self._queues[ACTION].extend(actions.transpose(0, 1))
@@ -172,12 +182,13 @@ class MsciPolicy(PreTrainedPolicy):
         """The network that generates actions: the moving average of the weights when it is enabled."""
         return self.model if self.ema is None else self.ema.average
 
-    def _chunk(self, observations: dict[str, Tensor], noise: Tensor | None) -> Tensor:
+    def _chunk(self, observations: dict[str, Tensor], noise: Tensor | None, length: int | None = None) -> Tensor:
+        """Up to ``length`` (default n_action_steps) actions from the current observation on."""
         actions = self.inference_model.generate(observations, self.config.num_inference_steps, noise)
         if not torch.isfinite(actions).all():
             raise ValueError(f"msci: the generated actions are not finite; {self._nonfinite_cause(observations)}")
         start = self.config.n_obs_steps - 1
-        return actions[:, start:start + self.config.n_action_steps]
+        return actions[:, start:start + (length or self.config.n_action_steps)]
 
     def _nonfinite_cause(self, observations: dict[str, Tensor]) -> str:
         """Why a chunk came out NaN or inf: broken weights, or an observation far outside the training range."""
@@ -492,7 +503,7 @@ def msci_model_card(policy: MsciPolicy, dataset_repo_id: str | None, license: st
     keys = ["training_objective", "n_obs_steps", "horizon", "n_action_steps", "num_inference_steps", "consistency_schedule",
             "num_step_levels", "consistency_fraction", "consistency_loss_reduction", "ground_finest_teacher_step",
             "use_aga", "aga_c_init", "aga_n_start", "aga_keep_gradient_scale", "codebook_size", "hidden_dim",
-            "num_encoder_layers", "actions_per_token", "use_ema_weights"]
+            "num_encoder_layers", "actions_per_token", "use_ema_weights", "temporal_ensemble_coeff"]
     summary = json.dumps({k: getattr(config, k) for k in keys}, indent=2)
     training = "Training details were not recorded."
     if cfg is not None:

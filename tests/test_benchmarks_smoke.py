@@ -466,6 +466,21 @@ def test_learning_curve_smoke_trains_resumes_and_scores_average_and_online_weigh
     assert (work / "train" / "fast_ema" / "seed0.train1.log").is_file()
 
 
+def test_inference_settings_smoke_scores_one_checkpoint_under_each_setting(tmp_path):
+    import inference_settings
+
+    work, out = tmp_path / "work", tmp_path / "settings.md"
+    argv = ["--smoke", "--settings", "as_trained", "ensemble", "--work-dir", str(work), "--out", str(out)]
+    assert inference_settings.main(argv) == 0
+    text = out.read_text()
+    assert "| as_trained | `(none)` |" in text
+    assert "| ensemble | `--policy.n_action_steps=1 --policy.temporal_ensemble_coeff=0.01` |" in text
+    # lerobot-eval applied the overrides to the checkpoint's config.
+    log = (work / "eval" / "demo_ensemble" / "seed0" / "000004.eval.log").read_text()
+    assert "'temporal_ensemble_coeff': 0.01" in log and "'n_action_steps': 1" in log
+    assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_learning_curve_drops_partial_checkpoints(tmp_path):
     import learning_curve
 

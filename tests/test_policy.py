@@ -302,3 +302,25 @@ def test_excluded_observation_features_are_not_inputs_and_are_ignored_at_inferen
         policy.select_action({**frame, "observation.images.wrist": torch.rand(1, 3, 32, 32)})
     with pytest.raises(ValueError, match="'action' is not an observation feature key"):
         _policy(excluded_observation_features=["action"])
+
+
+def test_temporal_ensembling_averages_every_chunks_prediction_for_a_step():
+    policy = _policy(n_action_steps=1, temporal_ensemble_coeff=0.0).eval()
+    horizon, calls = policy.config.horizon, []
+
+    def generate(observations, num_steps, noise=None):  # chunk k predicts the constant k for every step
+        calls.append(1)
+        return torch.full((1, horizon, 2), float(len(calls)))
+
+    policy.model.generate = generate
+    executed = [float(policy.select_action(_frame())[0, 0]) for _ in range(3)]
+    assert len(calls) == 3  # a new chunk at every step
+    # Step i is predicted by chunks 1..i; with coeff 0 they weigh equally.
+    assert executed == pytest.approx([1.0, 1.5, 2.0])
+    policy.reset()
+    assert float(policy.select_action(_frame())[0, 0]) == 4.0  # the ensemble restarts with the episode
+
+
+def test_temporal_ensembling_needs_one_action_step():
+    with pytest.raises(ValueError, match=r"MsciConfig.n_action_steps must be 1 with temporal_ensemble_coeff=0.01"):
+        MsciConfig(temporal_ensemble_coeff=0.01, n_action_steps=8)
