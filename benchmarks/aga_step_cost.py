@@ -4,7 +4,7 @@ AGA direction to LeRobot's backward (`--policy.aga_gradient_mode`).
 Each configuration trains the same msci network on the same random batches, the way lerobot-train
 does (forward, backward, clip, AdamW step), and times whole steps after a warm-up.
 
-    python benchmarks/aga_step_cost.py            # the full measurement, writes benchmarks/results/
+    python benchmarks/aga_step_cost.py            # the full measurement, writes benchmarks/results/aga_step_cost/
     python benchmarks/aga_step_cost.py --smoke    # seconds; what the test suite runs
 
 The target we hold ourselves to: an AGA step costs at most 2.5x a plain flow-matching step.
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         size = dict(hidden_dim=32, num_heads=2, num_encoder_layers=1, obs_token_dim=32, fusion_num_layers=1,
                     fusion_num_heads=2)
     name = "aga_step_cost" + ("_image" if args.image else "") + ("_smoke" if args.smoke else "")
-    out = args.out or RESULTS / f"{name}.md"
+    out = args.out or RESULTS / "aga_step_cost" / f"{name}.md"
 
     torch.manual_seed(0)
     raw = {}

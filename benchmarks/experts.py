@@ -37,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.smoke:
         args.episodes, args.episode_length = 1, 30
-    out = args.out or RESULTS / ("experts" + ("_smoke" if args.smoke else "") + ".md")
+    out = args.out or RESULTS / "experts" / ("experts" + ("_smoke" if args.smoke else "") + ".md")
 
     env = gym.make(KITCHEN_GYM_ID, max_episode_steps=args.episode_length)
     rng = np.random.default_rng(args.seed)

@@ -1,6 +1,6 @@
 """Faults a hostile user can cause, each tried through the path a user takes, and what each now gets.
 
-    python benchmarks/faults.py          # a few minutes on CPU; writes benchmarks/results/faults/faults.md
+    python benchmarks/faults.py     # ten short lerobot-train runs and the inference cases; writes benchmarks/results/faults/
 
 Every case builds its own small dataset or checkpoint (nothing is downloaded) and runs the stock CLIs
 (`lerobot-train`) or LeRobot's own loading path (`make_policy`, the saved pre- and post-processors,

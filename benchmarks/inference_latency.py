@@ -147,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         size = dict(hidden_dim=32, num_heads=2, num_encoder_layers=1, obs_token_dim=32, fusion_num_layers=1,
                     fusion_num_heads=2)
         configs = {k: ((3, 32, 32) if v[0] else None, v[1]) for k, v in CONFIGS.items()}
-    out = args.out or RESULTS / ("inference_latency" + ("_smoke" if args.smoke else "") + ".md")
+    out = args.out or RESULTS / "inference_latency" / ("inference_latency" + ("_smoke" if args.smoke else "") + ".md")
 
     torch.manual_seed(0)
     raw, rows, n_params = {}, [], {}

@@ -19,8 +19,9 @@ where it stopped (`--fresh` starts over); an evaluation is reused only for the s
 arguments. A finished run is checked against the invocation first: if its data, budget or any policy
 setting differs, a changed default included, the runner stops and names the setting (`--reuse-changed`
 reuses it and lists the difference in the results file). Writes
-`benchmarks/results/side_by_side_<task>_<suite>.md` with the table, the raw numbers as JSON beside it,
-and PNG plots: success vs NFE, success per variant (bars, ± std over seeds) and latency bars.
+`benchmarks/results/side_by_side_<task>_<suite>/side_by_side_<task>_<suite>.md` with the table, the raw
+numbers as JSON beside it, and PNG plots: success vs NFE, success per variant (bars, ± std over seeds) and
+latency bars.
 """
 
 from __future__ import annotations
@@ -218,7 +219,8 @@ TASKS = {
                   ("--env.type=pusht", "--env.obs_type=environment_state_agent_pos", "--eval.use_async_envs=false"),
                   "max_coverage", 300),
     # lr 1e-4 (msci's default): at 5e-4 the camera's ResNet-18, trained from scratch, maps every image to the
-    # same features within 250 steps and never recovers (benchmarks/results/vision_sensitivity_lr.md).
+    # same features within 250 steps and never recovers
+    # (benchmarks/results/vision_sensitivity/vision_sensitivity_lr.md).
     "tactile_place": Task(("--task", "tactile_place"), ("--env.type=msci_tactile_place", "--eval.use_async_envs=false"),
                           "success", 200, lr=1e-4),
 }
@@ -626,7 +628,7 @@ def write_report(args, methods: dict[str, Method], budget: Budget, trained: dict
     metric_names = list(next(iter(evaluated.values())).keys() - {"eval_s", "n_episodes", "command"})
     metric_names.sort()
     suffix = f"{args.task}_{args.suite}" + ("_smoke" if args.smoke else "")
-    out = args.out or RESULTS / f"side_by_side_{suffix}.md"
+    out = args.out or RESULTS / f"side_by_side_{args.task}_{args.suite}" / f"side_by_side_{suffix}.md"
     command = "python benchmarks/side_by_side.py " + shlex.join(argv if argv is not None else sys.argv[1:])
     seeds = args.seeds
     plot_names = {kind: f"{out.with_suffix('').name}_{kind}.png" for kind in ("success_vs_nfe", "success", "latency")}

@@ -17,8 +17,8 @@ The rollout is `lerobot-eval`'s: `preprocess_observation`, the checkpoint's pre-
 `select_action`, every episode of a batch in lockstep, on the CPU, with torch seeded by the batch's first env
 seed (the prior's noise), so a rerun gives the same episodes. Each checkpoint's episodes are kept in its
 run's dir, so a rerun (after more runs finished) rolls out only the new checkpoints. Writes
-`benchmarks/results/tactile_place_stages.md`, the raw per-episode numbers as JSON and a PNG of the stage
-rates per method.
+`benchmarks/results/tactile_place_stages/tactile_place_stages.md`, the raw per-episode numbers as JSON and a
+PNG of the stage rates per method.
 """
 
 from __future__ import annotations
@@ -247,7 +247,8 @@ def main(argv: list[str] | None = None) -> int:
         seeds_cell = "-" if method == EXPERT_ROW else len(by_seed)
         rows.append(f"| {method} | {seeds_cell} | " + " | ".join(cells)
                     + f" | {median_error} | {reach} | {carry_cell} |")
-    out = args.out or RESULTS / ("tactile_place_stages" + ("_smoke" if args.smoke else "") + ".md")
+    out = args.out or RESULTS / "tactile_place_stages" / (
+        "tactile_place_stages" + ("_smoke" if args.smoke else "") + ".md")
     command = "python benchmarks/tactile_place_stages.py " + shlex.join(argv if argv is not None else sys.argv[1:])
     lines = header_lines("Tactile place: the stages learned policies reach", args.smoke, command, [
         f"checkpoints: every finished run in `{args.work_dir}` (its side-by-side results file gives their training)",

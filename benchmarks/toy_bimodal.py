@@ -5,7 +5,7 @@ averages the two modes fails. A sample counts as a hit when every action of the 
 of a mode. Plain flow matching sampled in one step lands between the modes; the shortcut models
 should not. This isolates the generative part of the method from any environment.
 
-    python benchmarks/toy_bimodal.py             # 3 seeds x 2000 steps, writes benchmarks/results/
+    python benchmarks/toy_bimodal.py             # 3 seeds x 2000 steps, writes benchmarks/results/toy_bimodal/
     python benchmarks/toy_bimodal.py --smoke     # seconds; what the test suite runs
 """
 
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.smoke:
         args.steps, args.seeds, args.batch_size, args.samples = 4, 1, 8, 16
-    out = args.out or RESULTS / ("toy_bimodal" + ("_smoke" if args.smoke else "") + ".md")
+    out = args.out or RESULTS / "toy_bimodal" / ("toy_bimodal" + ("_smoke" if args.smoke else "") + ".md")
 
     raw = {}
     jobs = [(m, s) for m in METHODS for s in range(args.seeds)]

@@ -14,7 +14,8 @@ same and the images differ only in the box (its place and size). Per checkpoint:
 - the first action chunk for a fixed noise draw: the spread (mm) over the episodes of its last action's
   x and y and their correlation with the box's x and y. The scripted expert's action after as many steps
   (``n_action_steps``) on the same episodes is the reference (it moves toward the box).
-Writes `benchmarks/results/vision_sensitivity.md`, the raw numbers as JSON and a PNG of the spreads per stage.
+Writes `benchmarks/results/vision_sensitivity/vision_sensitivity.md`, the raw numbers as JSON and a PNG of the
+spreads per stage.
 """
 
 from __future__ import annotations
@@ -156,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         corr = " / ".join("n/a" if row[f"corr_{axis}"] is None else f"{row[f'corr_{axis}']:.2f}" for axis in "xy")
         return f"{spreads} | {row['spread_x_mm']:.2f} / {row['spread_y_mm']:.2f} | {corr}"
 
-    out = args.out or RESULTS / "vision_sensitivity.md"
+    out = args.out or RESULTS / "vision_sensitivity" / "vision_sensitivity.md"
     command = "python benchmarks/vision_sensitivity.py " + shlex.join(argv if argv is not None else sys.argv[1:])
     lines = header_lines("Tactile place: do the policies look at the camera?", False, command, [
         f"checkpoints: {'every finished run in `' + str(args.work_dir) + '`' if args.work_dir else 'as given'}",

@@ -152,12 +152,12 @@ class MsciConfig(PreTrainedConfig):
 
         optimizer_lr: Peak learning rate of AdamW (the paper's 1e-4). At 5e-4 the camera ResNet-18 of the
             tactile-place policies collapsed within 250 steps (its features stopped depending on the image;
-            benchmarks/results/vision_sensitivity_lr.md), while 1e-4 kept it.
+            benchmarks/results/vision_sensitivity/vision_sensitivity_lr.md), while 1e-4 kept it.
         optimizer_lr_backbone: Peak learning rate of the ResNet-18 trunks (vision and tactile), as ACT's
             option of the same name, so that the rest of the network can learn faster than the image
             trunks; None gives them optimizer_lr. Only used with lerobot-train's policy training preset
             (the default), which builds the optimizer from `get_optim_params`. On tactile place a 5e-4 head
-            over a 1e-4 trunk did not keep the camera in use (benchmarks/results/vision_sensitivity_lr_backbone.md).
+            over a 1e-4 trunk did not keep the camera in use (benchmarks/results/vision_sensitivity/vision_sensitivity_lr_backbone.md).
         optimizer_betas, optimizer_eps, optimizer_weight_decay: The other AdamW settings.
         optimizer_grad_clip_norm: lerobot-train clips the gradient's total norm to this.
         scheduler_warmup_steps: Linear warm-up steps of the cosine learning-rate schedule; it scales every

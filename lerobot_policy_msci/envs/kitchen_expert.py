@@ -12,7 +12,7 @@ pull keeps the arm near a per-subtask nominal posture.
 
 Each subtask is a short list of phases (Cartesian waypoints with a gripper command, pure waits, or a
 joint-space "go home"). Object positions are read from the MuJoCo model (sites / joints) when the
-subtask starts. Measured (benchmarks/results/experts.md): every subtask alone, and about 90% of
+subtask starts. Measured (benchmarks/results/experts/experts.md): every subtask alone, and about 90% of
 four-subtask chains with random orders and start noise; the misses are kettle grasps.
 """
 

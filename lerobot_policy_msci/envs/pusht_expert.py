@@ -14,7 +14,7 @@ initialised from the current env state, scores the final block pose against the 
 chosen at random with the passed rng so that demonstrations are multimodal.
 
 Measured: 200 of 200 seeded episodes succeed (coverage > 0.95) with LeRobot's PushT settings; see
-benchmarks/results/experts.md. The block's state is copied into a freshly built pymunk space for every
+benchmarks/results/experts/experts.md. The block's state is copied into a freshly built pymunk space for every
 candidate (``env.space.copy()`` drifts), setting the block's angle before its position because pymunk
 rotates about the centre of mass.
 """
