@@ -83,28 +83,15 @@ def measure(policy, make_frame: Callable[[], dict], chunks: int) -> dict:
             "amortised_ms": (sum(chunk_ms) + sum(queue_ms)) / (len(chunk_ms) * n)}
 
 
-def _parse_value(text: str):
-    """A CLI value as LeRobot's parser reads it for a scalar field."""
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
-
-
 def load_checkpoint(checkpoint: Path, overrides: Sequence[str] = ()):
     """Any LeRobot policy from a ``pretrained_model`` folder, in eval mode on the CPU, with
     ``--policy.<field>=<value>`` overrides applied as lerobot-eval applies them."""
     from lerobot.configs import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class
 
-    cfg = PreTrainedConfig.from_pretrained(checkpoint)
-    for arg in overrides:
-        key, value = arg.removeprefix("--policy.").split("=", 1)
-        if not hasattr(cfg, key):
-            raise ValueError(f"override {arg!r}: {type(cfg).__name__} has no field {key!r}")
-        setattr(cfg, key, _parse_value(value))
+    # LeRobot's own parser (draccus), as lerobot-eval applies --policy.* to a checkpoint's config.
+    cfg = PreTrainedConfig.from_pretrained(checkpoint, cli_overrides=[arg.replace("--policy.", "--", 1)
+                                                                      for arg in overrides])
     cfg.device = "cpu"
     return get_policy_class(cfg.type).from_pretrained(checkpoint, config=cfg).eval()
 

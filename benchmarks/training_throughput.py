@@ -16,6 +16,7 @@ import statistics
 import time
 from pathlib import Path
 
+import draccus
 import torch
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
@@ -42,14 +43,9 @@ SPLITS = ((1, 1), (2, 0), (1, 2), (2, 1))
 
 
 def policy_config(args: tuple[str, ...]) -> MsciConfig:
-    kwargs = {}
-    for arg in (*DEMO_TRAIN_ARGS, *args):
-        key, value = arg.removeprefix("--policy.").split("=", 1)
-        if key == "type":
-            continue
-        field_type = type(getattr(MsciConfig, key))
-        kwargs[key] = value.lower() == "true" if field_type is bool else field_type(value)
-    return MsciConfig(device="cpu", push_to_hub=False, **kwargs)
+    """The config lerobot-train would build from these --policy.* arguments, read by LeRobot's parser (draccus)."""
+    cli = [arg.replace("--policy.", "--", 1) for arg in (*DEMO_TRAIN_ARGS, *args) if arg != "--policy.type=msci"]
+    return draccus.parse(MsciConfig, args=[*cli, "--device=cpu", "--push_to_hub=false"])
 
 
 def measure(name: str, args: tuple[str, ...], threads: int, workers: int, root: Path, batch_size: int,

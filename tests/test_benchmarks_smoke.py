@@ -521,3 +521,16 @@ def test_throughput_settings_parse_booleans_and_numbers_as_lerobot_train_would()
                                              "--policy.use_aga=false"))
     assert cfg.use_ema_weights is True and cfg.actions_per_token == 2 and cfg.use_aga is False
     assert cfg.optimizer_lr == 5e-4 and cfg.n_action_steps == 4
+
+
+def test_latency_overrides_are_read_by_lerobots_parser(tmp_path):
+    # "--policy.x=false" must be False, not the truthy string "false".
+    import inference_latency
+    from lerobot_policy_msci import MsciConfig
+    from test_policy import _policy
+
+    policy = _policy(crop_is_random=True)
+    policy.save_pretrained(tmp_path)
+    loaded = inference_latency.load_checkpoint(tmp_path, ["--policy.crop_is_random=false", "--policy.n_action_steps=2"])
+    assert isinstance(loaded.config, MsciConfig)
+    assert loaded.config.crop_is_random is False and loaded.config.n_action_steps == 2
