@@ -276,7 +276,8 @@ class MsciPolicy(PreTrainedPolicy):
         action_is_pad = batch.get(ACTION_IS_PAD) if self.config.do_mask_loss_for_padding else None
         if self.config.do_mask_loss_for_padding and action_is_pad is None:
             raise KeyError("msci: do_mask_loss_for_padding=True needs 'action_is_pad' in the batch")
-        if torch.is_grad_enabled() and self.training:
+        training = torch.is_grad_enabled() and self.training
+        if training:
             self._training_batches += 1
         nonfinite = [key for key, x in {**observations, ACTION: actions}.items() if not torch.isfinite(x).all()]
         # Every process must take the same path, or the others would wait forever in AGA's all-reduce.
@@ -284,7 +285,6 @@ class MsciPolicy(PreTrainedPolicy):
             return self._nonfinite_batch(f"features {nonfinite} of the training batch contain NaN or inf"
                                          if nonfinite else "another process's training batch contains NaN or inf")
 
-        training = torch.is_grad_enabled() and self.training
         if self.config.training_objective == "msci" and actions.shape[0] == 1:
             # LeRobot keeps an epoch's short last batch; a one-sample batch serves both losses.
             observations = {key: x.repeat_interleave(2, dim=0) for key, x in observations.items()}

@@ -46,8 +46,6 @@ def make_msci_pre_post_processors(
     Post-processing unnormalizes actions, refuses non-finite ones and moves them to the CPU. Extra keyword
     arguments that LeRobot passes (for example ``dataset_meta``) are not needed.
     """
-    if dataset_stats is not None:
-        check_stats_are_finite(config, dataset_stats)
     steps = make_default_policy_processor_steps(config, dataset_stats, normalizer_device=config.device)
     check_observations = MsciObservationCheckStep(features=dict(config.input_features))
     return make_policy_processor_pipelines(
@@ -59,7 +57,9 @@ def make_msci_pre_post_processors(
 
 def check_stats_are_finite(config: MsciConfig, dataset_stats: dict[str, dict[str, Any]]) -> None:
     """Refuse normalization statistics with NaN or inf (one NaN frame in a dataset makes them so, and every
-    normalized batch would then be NaN), naming the feature, the statistic and the dimensions."""
+    normalized batch would then be NaN), naming the feature, the statistic and the dimensions. Called by
+    MsciPolicy's constructor, to which make_policy passes the dataset's stats for new and fine-tuned runs alike
+    (a fine-tuned run's processors are loaded, not built here)."""
     features = {**config.input_features, **config.output_features}
     for key, feature in features.items():
         mode = config.normalization_mapping.get(feature.type.value, NormalizationMode.IDENTITY)
