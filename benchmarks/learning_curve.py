@@ -41,7 +41,7 @@ TASK = "kitchen_one_subtask"
 DEMO_TRAIN_ARGS = ("--policy.type=msci", "--policy.hidden_dim=128", "--policy.num_heads=4",
                    "--policy.obs_token_dim=128", "--policy.fusion_num_layers=1", "--policy.use_aga=false",
                    "--policy.consistency_loss_reduction=mean", "--policy.optimizer_lr=5e-4",
-                   "--policy.scheduler_warmup_steps=200", "--policy.n_action_steps=4")
+                   "--policy.scheduler_warmup_steps=200", "--policy.n_action_steps=1")
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,8 @@ STEPS=${STEPS:-2800}
 EVAL_EPISODES=${EVAL_EPISODES:-50}
 NUM_SUBTASKS=${NUM_SUBTASKS:-1}
 EPISODE_LENGTH=${EPISODE_LENGTH:-200}
-# One-step chunks are cheap, so the policy replans every 4 actions instead of the default 8.
-N_ACTION_STEPS=${N_ACTION_STEPS:-4}
+# One-step chunks are cheap, so the policy replans at every control step (measured: docs/findings.md).
+N_ACTION_STEPS=${N_ACTION_STEPS:-1}
 LATENCY_CHUNKS=${LATENCY_CHUNKS:-100}
 TRAIN_ARGS=${TRAIN_ARGS:-}
 export MUJOCO_GL=${MUJOCO_GL:-egl} HF_HUB_OFFLINE=1

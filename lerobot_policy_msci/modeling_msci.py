@@ -12,7 +12,6 @@ import json
 from collections import deque
 
 import torch
-import torch.nn.functional as F  # noqa: N812
 from huggingface_hub import ModelCard
 from safetensors import SafetensorError
 from safetensors.torch import load_file as load_safetensors_file
@@ -30,17 +29,9 @@ from .codebook import GaussianCodebook
 from .configuration_msci import MsciConfig
 from .ema import WeightAverage
 from .encoders import ObservationEncoder
-from .meanflow import meanflow_loss, sample_meanflow_times
+from .objectives import make_objective
 from .processor_msci import check_stats_are_finite
-from .shortcut import (
-    consistency_step_count,
-    euler_sample,
-    flow_matching_sample,
-    interpolate,
-    multi_step_targets,
-    sample_consistency_times,
-    teacher_step_size,
-)
+from .shortcut import euler_sample
 from .udit1d import UDiT1d
 
 ACTION_IS_PAD = "action_is_pad"
@@ -285,29 +276,23 @@ class MsciPolicy(PreTrainedPolicy):
             return self._nonfinite_batch(f"features {nonfinite} of the training batch contain NaN or inf"
                                          if nonfinite else "another process's training batch contains NaN or inf")
 
-        if self.config.training_objective == "msci" and actions.shape[0] == 1:
-            # LeRobot keeps an epoch's short last batch; a one-sample batch serves both losses.
-            observations = {key: x.repeat_interleave(2, dim=0) for key, x in observations.items()}
-            actions = actions.repeat_interleave(2, dim=0)
-            action_is_pad = None if action_is_pad is None else action_is_pad.repeat_interleave(2, dim=0)
-        generator = self._training_generator()
-        step_count = consistency_step_count(self.config.consistency_schedule, int(self.training_step),
-                                            self.config.consistency_schedule_steps, generator)
-        losses = self.model.compute_losses(observations, actions, step_count, action_is_pad, generator)
+        repeats = -(-self.model.objective.min_batch_size // actions.shape[0])
+        if repeats > 1:
+            # LeRobot keeps an epoch's short last batch; a one-sample batch serves both of msci's losses.
+            observations = {key: x.repeat_interleave(repeats, dim=0) for key, x in observations.items()}
+            actions = actions.repeat_interleave(repeats, dim=0)
+            action_is_pad = None if action_is_pad is None else action_is_pad.repeat_interleave(repeats, dim=0)
+        losses, extra = self.model.compute_losses(observations, actions, int(self.training_step), action_is_pad,
+                                                  self._training_generator())
         if on_any_process(not all(bool(torch.isfinite(value)) for value in losses.values()), actions.device):
             values = ", ".join(f"{name}={value.item()}" for name, value in losses.items())
             return self._nonfinite_batch(f"the losses are not finite on at least one process (here {values})")
-        info = {name: value.item() for name, value in losses.items()}
-        if self.config.training_objective == "msci":
-            info["consistency_steps"] = float(step_count)
+        info = {name: value.item() for name, value in losses.items()} | extra
         if self.aga is not None and training:
             loss, aga_stats = self.aga(losses["loss_fm"], losses["loss_mc"], self.trainable_parameters())
             info.update(aga_stats)
-        elif self.config.weight_losses_by_batch_share:
-            share = consistency_batch_size(actions.shape[0], self.config.consistency_fraction) / actions.shape[0]
-            loss = (1.0 - share) * losses["loss_fm"] + share * losses["loss_mc"]
         else:
-            loss = sum(losses.values())
+            loss = self.model.objective.total_loss(losses, actions.shape[0])
         if training:
             self.training_step += 1
         return loss, info
@@ -379,6 +364,12 @@ class MsciModel(nn.Module):
         if config.use_ema_targets:
             self.ema_velocity = copy.deepcopy(self.velocity).requires_grad_(False)
         self.codebook = GaussianCodebook(config.codebook_size, (config.horizon, action_dim), config.codebook_seed)
+        self.objective = make_objective(config)
+
+    @property
+    def teacher(self) -> nn.Module:
+        """The network of the consistency targets: the moving average of ``velocity`` when it is kept."""
+        return self.velocity if self.ema_velocity is None else self.ema_velocity
 
     @torch.no_grad()
     def update_ema(self, decay: float) -> None:
@@ -394,81 +385,16 @@ class MsciModel(nn.Module):
         expected = (batch_size, *self.codebook.sample_shape)
         if tuple(noise.shape) != expected:
             raise ValueError(f"noise: expected shape {expected}, got {tuple(noise.shape)}")
-        if self.config.training_objective == "flow_matching":
-            # Trained at d = 0 only: every Euler step asks for the instantaneous velocity.
-            def velocity_fn(x, t, d):
-                return self.velocity(x, t, torch.zeros_like(d), cond)
-        else:
-            def velocity_fn(x, t, d):
-                return self.velocity(x, t, d, cond)
-        return euler_sample(velocity_fn, noise.to(cond.dtype), num_steps)
+        return euler_sample(self.objective.sampling_velocity(self, cond), noise.to(cond.dtype), num_steps)
 
-    def compute_losses(self, observations: dict[str, Tensor], actions: Tensor, step_count: int,
-                       action_is_pad: Tensor | None, generator: torch.Generator | None = None) -> dict[str, Tensor]:
-        """The named training losses of ``training_objective``: for "msci", L_FM on the first part of the
-        batch and L_MC on the rest (Algorithm 1). All noise is drawn from ``generator`` (a CPU generator)
-        when one is given."""
+    def compute_losses(self, observations: dict[str, Tensor], actions: Tensor, training_step: int,
+                       action_is_pad: Tensor | None, generator: torch.Generator | None = None
+                       ) -> tuple[dict[str, Tensor], dict[str, float]]:
+        """The named training losses of the objective, and extra values to log. All noise is drawn from
+        ``generator`` (a CPU generator) when one is given."""
         valid = None if action_is_pad is None else (~action_is_pad).to(actions.dtype)[..., None]
         cond = self.obs_encoder(observations)
-        objective = self.config.training_objective
-        if objective == "flow_matching":
-            xt, t, target = flow_matching_sample(actions, generator)
-            pred = self.velocity(xt, t, torch.zeros_like(t), cond)
-            return {"loss_fm": _masked_mse(pred, target, valid)}
-        if objective == "meanflow":
-            # Codebook noise, as at inference: the one-step map is learned from the prior it is sampled from.
-            x0 = self.codebook.sample(actions.shape[0], generator).to(actions.dtype)
-            t, d = sample_meanflow_times(actions.shape[0], generator=generator, device=actions.device)
-            loss = meanflow_loss(lambda x, tt, dd: self.velocity(x, tt, dd, cond), x0, actions, t, d,
-                                 self.config.meanflow_adaptive_weight_power)
-            return {"loss_meanflow": loss}
-        return self._msci_losses(cond, actions, step_count, valid, generator)
-
-    def _msci_losses(self, cond: Tensor, actions: Tensor, step_count: int, valid: Tensor | None,
-                     generator: torch.Generator | None) -> dict[str, Tensor]:
-        batch_size = actions.shape[0]
-        n_consistency = consistency_batch_size(batch_size, self.config.consistency_fraction)
-        n_flow = batch_size - n_consistency
-        if n_flow < 1:
-            raise ValueError(f"msci training needs a batch of at least 2 samples (one for each loss), got {batch_size}")
-        device = actions.device
-
-        # Flow matching at d = 0 on Gaussian noise.
-        xt_flow, t_flow, target_flow = flow_matching_sample(actions[n_consistency:], generator)
-
-        # Multi-step consistency on codebook noise: k Euler steps of size d, targets for j·d, j = 2..k.
-        x1_mc = actions[:n_consistency]
-        x0_mc = self.codebook.sample(n_consistency, generator).to(x1_mc.dtype)
-        t_mc, d_mc = sample_consistency_times(n_consistency, step_count, self.config.num_step_levels, generator, device)
-        xt_mc = interpolate(x0_mc, x1_mc, t_mc)
-        cond_mc = cond[:n_consistency]
-        teacher = self.ema_velocity if self.ema_velocity is not None else self.velocity
-        cond_teacher = cond_mc.detach()
-        # The Euler steps have size d_mc; the step size the teacher is conditioned on is fixed per sample.
-        d_teacher = (teacher_step_size(d_mc, self.config.num_step_levels) if self.config.ground_finest_teacher_step
-                     else d_mc)
-        targets = multi_step_targets(lambda x, t, d: teacher(x, t, d_teacher, cond_teacher), xt_mc, t_mc, d_mc,
-                                     step_count)
-
-        # One student pass over the flow samples and every (sample, j) pair.
-        n_levels = step_count - 1
-        multiples = torch.arange(2, step_count + 1, device=device, dtype=d_mc.dtype)
-        pred = self.velocity(
-            torch.cat([xt_flow, xt_mc.repeat(n_levels, 1, 1)]),
-            torch.cat([t_flow, t_mc.repeat(n_levels)]),
-            torch.cat([torch.zeros_like(t_flow), (multiples[:, None] * d_mc[None]).flatten()]),
-            torch.cat([cond[n_consistency:], cond_mc.repeat(n_levels, 1)]),
-        )
-        pred_flow, pred_mc = pred[:n_flow], pred[n_flow:].reshape(n_levels, n_consistency, *actions.shape[1:])
-
-        loss_fm = _masked_mse(pred_flow, target_flow, None if valid is None else valid[n_consistency:])
-        # Sum over j = 2..k, as in the paper's L_MC, or their mean.
-        loss_mc = sum(
-            _masked_mse(pred_mc[j], targets[j], None if valid is None else valid[:n_consistency]) for j in range(n_levels)
-        )
-        if self.config.consistency_loss_reduction == "mean":
-            loss_mc = loss_mc / n_levels
-        return {"loss_fm": loss_fm, "loss_mc": loss_mc}
+        return self.objective.losses(self, cond, actions, valid, generator, training_step)
 
 
 def _with_feature_dim(x: Tensor, shape: tuple[int, ...]) -> Tensor:
@@ -476,19 +402,6 @@ def _with_feature_dim(x: Tensor, shape: tuple[int, ...]) -> Tensor:
     if shape == (1,) and (x.dim() == 1 or (x.dim() == 2 and x.shape[-1] != 1)):
         return x.unsqueeze(-1)
     return x
-
-
-def consistency_batch_size(batch_size: int, fraction: float) -> int:
-    """How many samples of a batch get the consistency loss: ``fraction`` of it, at least one."""
-    return max(1, round(batch_size * fraction))
-
-
-def _masked_mse(pred: Tensor, target: Tensor, valid: Tensor | None) -> Tensor:
-    error = F.mse_loss(pred, target.to(pred.dtype), reduction="none")
-    if valid is None:
-        return error.mean()
-    valid = valid.expand_as(error)
-    return (error * valid).sum() / valid.sum().clamp_min(1.0)
 
 
 def msci_model_card(policy: MsciPolicy, dataset_repo_id: str | None, license: str | None, tags: list[str] | None,
