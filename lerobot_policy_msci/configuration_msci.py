@@ -11,6 +11,7 @@ from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
 
 from .aga import GRADIENT_MODES
 from .shortcut import CONSISTENCY_SCHEDULES
+from .udit1d import check_udit1d_sizes
 
 logger = logging.getLogger(__name__)
 
@@ -69,8 +70,8 @@ class MsciConfig(PreTrainedConfig):
         num_encoder_layers: DiT blocks in each half of the U; the network has 2 * this + 1 blocks.
         mlp_ratio: MLP width of each DiT block, as a multiple of hidden_dim.
         actions_per_token: Consecutive actions of the chunk that share one UDiT1d token; the horizon must
-            be a multiple of it. 1 (one token per action) as in the paper; p divides the velocity network's
-            cost per sample by about p.
+            be a multiple of it. 1 (one token per action) as in the paper; p tokens fewer per chunk make the
+            velocity network cheaper per sample.
         dropout: Dropout in UDiT1d and in the fusion transformer.
 
         training_objective: What the velocity network is trained on. "msci" (the method: flow matching
@@ -80,14 +81,12 @@ class MsciConfig(PreTrainedConfig):
             the concurrent one-step baseline). The baselines need use_aga=False (they have one loss);
             "meanflow" does not support do_mask_loss_for_padding.
         meanflow_adaptive_weight_power: MeanFlow's adaptive loss weight: each sample's squared error e is
-            weighted by sg(1/(e + 1e-3)^p). MeanFlow uses p = 1; with p = 0 (plain MSE) its training
-            diverged on Kitchen here (loss 1.0 -> 9700 within 700 steps at lr 5e-4).
+            weighted by sg(1/(e + 1e-3)^p). MeanFlow uses p = 1; p = 0 is plain MSE.
         num_step_levels: Step sizes for the consistency targets are d = 2^-i for i up to this number
             (7 means d down to 1/128, as in the Shortcut model).
         consistency_fraction: Fraction of each batch that is used for the multi-step consistency loss;
             the rest gets the flow-matching loss. The paper uses 1/4 to 1/8; 1/8 is the Shortcut reference
-            code's default (bootstrap_every = 8) and, on Kitchen here, 1/4 left the one-step map weaker
-            (p1 0.10 / 0.20 vs 0.25 / 0.30 at 1 NFE on two seeds, 1500 steps, AGA off).
+            code's default (bootstrap_every = 8).
         consistency_schedule: Step count k of the consistency targets over training; one of
             "8", "4", "8-2", "4-2", "random", "4-8-2" (the paper's ablation), or "2" (Shortcut's target).
             The default "4-8-2" has the best average in the paper.
@@ -117,20 +116,15 @@ class MsciConfig(PreTrainedConfig):
         weight_losses_by_batch_share: With use_aga False, weigh each loss by the share of the batch it is
             computed on, (1 − f)·L_FM + f·L_MC for f the consistency share, so that every sample counts the
             same, as in the Shortcut reference code's one MSE over the whole batch. The plain sum (False)
-            gives each of the few consistency samples the weight of (1 − f)/f flow samples; measured on
-            Kitchen at f = 1/8, the gradient of L_MC, averaged over 8 samples, then had 25-80% of the norm of
-            L_FM's at a cosine of about 0 (mostly noise), and L_FM ended 10-20% above plain flow matching's.
-            With the weighting L_FM ended at 0.118 instead of 0.125 and p1 at 1 NFE was unchanged (0.25; one
-            seed, AGA off, mean over j). Must be False with use_aga True (AGA sets the weights).
+            gives each of the few consistency samples the weight of (1 − f)/f flow samples. Must be False
+            with use_aga True (AGA sets the weights).
         aga_c_init: Initial c, in (0, 1]. The paper's ablation finds 1.0 best.
         aga_gamma: γ of c_new = c·exp(γ(v2/v1 − 1)). Not given in the paper.
         aga_beta: β of the moving average c = βc + (1 − β)c_new, in [0, 1). Not given in the paper.
         aga_n_start: Steps of PCGrad before the closed-form allocation starts.
         aga_keep_gradient_scale: Rescale the closed-form update α1·g1 + α2·g2 to the norm of ½(g1 + g2),
-            keeping its direction. As written, the closed form gives α1 ≈ B/(A + B) when |g_FM| = A ≫
-            |g_MC| = B, so the update shrinks to about 2B after the PCGrad phase and AdamW, whose
-            second-moment estimate remembers the larger gradients, all but stops for ~1/(1 − β2) steps.
-            False follows the paper.
+            keeping its direction: when |g_FM| ≫ |g_MC| the closed form shrinks the update to about the
+            smaller gradient's size. False follows the paper.
         aga_gradient_mode: How the AGA direction reaches lerobot-train's `backward`: "surrogate" (a loss
             Σ p·g whose gradient is the AGA direction; two backward passes per step in total) or
             "reweighted_loss" (α1·L_FM + α2·L_MC, which needs a third backward pass).
@@ -150,14 +144,11 @@ class MsciConfig(PreTrainedConfig):
             training with the feature named; "skip" returns a zero loss and leaves the AGA state and step
             counter untouched (LeRobot still steps the optimizer, so AdamW's momentum moves the weights).
 
-        optimizer_lr: Peak learning rate of AdamW (the paper's 1e-4). At 5e-4 the camera ResNet-18 of the
-            tactile-place policies collapsed within 250 steps (its features stopped depending on the image;
-            benchmarks/results/vision_sensitivity/vision_sensitivity_lr.md), while 1e-4 kept it.
+        optimizer_lr: Peak learning rate of AdamW (the paper's 1e-4).
         optimizer_lr_backbone: Peak learning rate of the ResNet-18 trunks (vision and tactile), as ACT's
             option of the same name, so that the rest of the network can learn faster than the image
             trunks; None gives them optimizer_lr. Only used with lerobot-train's policy training preset
-            (the default), which builds the optimizer from `get_optim_params`. On tactile place a 5e-4 head
-            over a 1e-4 trunk did not keep the camera in use (benchmarks/results/vision_sensitivity/vision_sensitivity_lr_backbone.md).
+            (the default), which builds the optimizer from `get_optim_params`.
         optimizer_betas, optimizer_eps, optimizer_weight_decay: The other AdamW settings.
         optimizer_grad_clip_norm: lerobot-train clips the gradient's total norm to this.
         scheduler_warmup_steps: Linear warm-up steps of the cosine learning-rate schedule; it scales every
@@ -274,12 +265,10 @@ class MsciConfig(PreTrainedConfig):
             _require(getattr(self, name) >= 1, name, ">= 1", getattr(self, name))
         _require(self.obs_token_dim % self.fusion_num_heads == 0, "obs_token_dim",
                  f"divisible by fusion_num_heads={self.fusion_num_heads}", self.obs_token_dim)
-        _require(self.hidden_dim % self.num_heads == 0 and (self.hidden_dim // self.num_heads) % 2 == 0,
-                 "hidden_dim", f"divisible by num_heads={self.num_heads} into an even head size (RoPE)",
-                 self.hidden_dim)
+        _require_valid(check_udit1d_sizes, self.hidden_dim, self.num_heads, self.actions_per_token)
         _require(self.mlp_ratio > 0, "mlp_ratio", "> 0", self.mlp_ratio)
-        _require(self.actions_per_token >= 1 and self.horizon % self.actions_per_token == 0, "actions_per_token",
-                 f">= 1 and a divisor of horizon={self.horizon}", self.actions_per_token)
+        _require(self.horizon % self.actions_per_token == 0, "actions_per_token",
+                 f"a divisor of horizon={self.horizon}", self.actions_per_token)
         _require(0.0 <= self.dropout < 1.0, "dropout", "in [0, 1)", self.dropout)
 
         _require(self.training_objective in TRAINING_OBJECTIVES, "training_objective",
@@ -407,8 +396,22 @@ class MsciConfig(PreTrainedConfig):
 
 def _require(ok: bool, name: str, allowed: str, got) -> None:
     if not ok:
-        message = f"MsciConfig.{name} must be {allowed}; got {got!r}"
-        # lerobot-train's parser (draccus) replaces this error with "Couldn't instantiate class MsciConfig"; the
-        # log line is how the field reaches the user.
-        logger.error(message)
-        raise ValueError(message)
+        _refuse(f"MsciConfig.{name} must be {allowed}; got {got!r}")
+
+
+def _require_valid(check, *args) -> None:
+    """Apply a network module's own check of its sizes, so that the rule lives in one place."""
+    try:
+        check(*args)
+    except ValueError as error:
+        problem = str(error)
+    else:
+        return
+    _refuse(f"MsciConfig.{problem}")  # the check names the field first
+
+
+def _refuse(message: str) -> None:
+    # lerobot-train's parser (draccus) replaces this error with "Couldn't instantiate class MsciConfig"; the
+    # log line is how the field reaches the user.
+    logger.error(message)
+    raise ValueError(message)

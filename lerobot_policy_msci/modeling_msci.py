@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import json
+import logging
 from collections import deque
 
 import torch
@@ -33,6 +34,8 @@ from .objectives import make_objective
 from .processor_msci import check_stats_are_finite
 from .shortcut import euler_sample
 from .udit1d import UDiT1d
+
+logger = logging.getLogger(__name__)
 
 ACTION_IS_PAD = "action_is_pad"
 # With on_nonfinite_batch="skip", training stops once more than this share of its batches (after the first
@@ -95,6 +98,10 @@ class MsciPolicy(PreTrainedPolicy):
         except (SafetensorError, OSError) as error:
             raise ValueError(f"{model_file} is not a readable safetensors file (truncated or corrupted?): {error}") from error
         expected = model.state_dict()
+        if not model.config.use_ema_weights and any(key.startswith("ema.") for key in state):
+            # A moving-average checkpoint loaded with --policy.use_ema_weights=false acts with its online weights.
+            logger.info("%s: use_ema_weights=false, so the moving average of the weights is left out", model_file)
+            state = {key: value for key, value in state.items() if not key.startswith("ema.")}
         missing = sorted(set(expected) - set(state))
         unexpected = sorted(set(state) - set(expected))
         if missing and all(key.startswith("ema.") for key in missing):

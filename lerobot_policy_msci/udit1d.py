@@ -103,6 +103,15 @@ class DiTBlock(nn.Module):
         return x + gate2[:, None] * self.mlp(modulate(self.norm2(x), shift2, scale2))
 
 
+def check_udit1d_sizes(hidden_dim: int, num_heads: int, actions_per_token: int) -> None:
+    """Raise if the sizes cannot build a UDiT1d: RoPE rotates pairs of channels, so heads need an even size."""
+    if actions_per_token < 1:
+        raise ValueError(f"actions_per_token must be >= 1, got {actions_per_token}")
+    if num_heads < 1 or hidden_dim % num_heads or (hidden_dim // num_heads) % 2:
+        raise ValueError(f"hidden_dim={hidden_dim} must split over num_heads={num_heads} into heads of an even "
+                         "size (RoPE)")
+
+
 class UDiT1d(nn.Module):
     """v(x_t, t, d | obs) for action chunks x_t of shape (B, horizon, action_dim).
 
@@ -116,12 +125,7 @@ class UDiT1d(nn.Module):
                  num_encoder_layers: int = 3, mlp_ratio: float = 4.0, dropout: float = 0.0,
                  actions_per_token: int = 1):
         super().__init__()
-        if actions_per_token < 1:
-            raise ValueError(f"actions_per_token must be >= 1, got {actions_per_token}")
-        if hidden_dim % num_heads:
-            raise ValueError(f"hidden_dim ({hidden_dim}) must be divisible by num_heads ({num_heads})")
-        if (hidden_dim // num_heads) % 2:
-            raise ValueError(f"the head size hidden_dim/num_heads ({hidden_dim // num_heads}) must be even for RoPE")
+        check_udit1d_sizes(hidden_dim, num_heads, actions_per_token)
         self.action_dim = action_dim
         self.actions_per_token = actions_per_token
         self.head_dim = hidden_dim // num_heads

@@ -83,3 +83,17 @@ def test_checkpoint_without_an_average_gets_a_clear_error(tmp_path):
     _policy().save_pretrained(tmp_path)
     with pytest.raises(ValueError, match="has no moving-average weights.*--policy.use_ema_weights=false"):
         type(_policy()).from_pretrained(tmp_path, config=_policy(use_ema_weights=True).config)
+
+
+def test_average_checkpoint_loads_its_online_weights_when_the_average_is_off(tmp_path):
+    policy = _policy(use_ema_weights=True)
+    with torch.no_grad():
+        for p in policy.ema.average.parameters():
+            p.add_(torch.randn_like(p))
+    policy.save_pretrained(tmp_path)
+    config = type(policy.config).from_pretrained(tmp_path)
+    config.use_ema_weights = False
+    loaded = type(policy).from_pretrained(tmp_path, config=config)
+    assert loaded.ema is None and loaded.inference_model is loaded.model
+    for (name, a), b in zip(policy.model.state_dict().items(), loaded.model.state_dict().values(), strict=True):
+        assert torch.equal(a, b), name

@@ -55,7 +55,7 @@ def test_rotary_preserves_norm_and_encodes_relative_position():
 
 
 def test_udit_rejects_bad_shapes():
-    with pytest.raises(ValueError, match="divisible"):
+    with pytest.raises(ValueError, match="must split over num_heads=.* into heads of an even size"):
         _udit(hidden_dim=30)
     with pytest.raises(ValueError, match="expects x of shape"):
         _udit()(torch.randn(2, 8, 4), torch.rand(2), torch.rand(2), torch.randn(2, 8))
