@@ -13,7 +13,6 @@ The target we hold ourselves to: an AGA step costs at most 2.5x a plain flow-mat
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
 import sys
 import time
@@ -22,11 +21,10 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from lerobot.configs import FeatureType, PolicyFeature
-from lerobot_policy_msci import MsciConfig, MsciPolicy
-
-sys.path.insert(0, str(Path(__file__).parent))
-from report import bar_chart, header_lines, write_results  # noqa: E402
+from lerobot_policy_msci import MsciPolicy
+from msci_bench.results import bar_chart, header_lines, write_results
+from msci_bench.stats import percentile
+from msci_bench.tiny_policy import DEFAULT_NETWORK, TINY_NETWORK, msci_policy
 
 RESULTS = Path(__file__).parent / "results"
 TARGET_RATIO = 2.5
@@ -40,14 +38,9 @@ METHODS = {
 }
 
 
-def make_policy(size: dict, image: bool, overrides: dict) -> MsciPolicy:
-    inputs = {"observation.state": PolicyFeature(FeatureType.STATE, (9,))}
-    if image:
-        inputs["observation.images.cam"] = PolicyFeature(FeatureType.VISUAL, (3, 96, 96))
-    cfg = MsciConfig(device="cpu", input_features=inputs,
-                     output_features={"action": PolicyFeature(FeatureType.ACTION, (9,))},
-                     aga_n_start=0, consistency_schedule="4", **size, **overrides)
-    return MsciPolicy(cfg).train()
+def make_policy(network: dict, image: bool, overrides: dict) -> MsciPolicy:
+    inputs = {"observation.state": (9,), **({"observation.images.cam": (3, 96, 96)} if image else {})}
+    return msci_policy(inputs, 9, network, aga_n_start=0, consistency_schedule="4", **overrides).train()
 
 
 def make_batch(policy: MsciPolicy, batch_size: int, generator: torch.Generator) -> dict:
@@ -86,18 +79,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="results file (markdown); JSON and PNG beside it")
     args = parser.parse_args(argv)
 
-    size = {}  # the default msci network
+    network = DEFAULT_NETWORK
     if args.smoke:
         args.steps, args.warmup, args.batch_size = 2, 1, 8
-        size = dict(hidden_dim=32, num_heads=2, num_encoder_layers=1, obs_token_dim=32, fusion_num_layers=1,
-                    fusion_num_heads=2)
+        network = TINY_NETWORK
     name = "aga_step_cost" + ("_image" if args.image else "") + ("_smoke" if args.smoke else "")
     out = args.out or RESULTS / "aga_step_cost" / f"{name}.md"
 
     torch.manual_seed(0)
     raw = {}
     for method, overrides in tqdm(METHODS.items(), desc="methods"):
-        policy = make_policy(size, args.image, overrides)
+        policy = make_policy(network, args.image, overrides)
         raw[method] = time_steps(policy, args.batch_size, args.warmup, args.steps)
     n_params = sum(p.numel() for p in policy.parameters())
 
@@ -105,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for method, times in raw.items():
         median = statistics.median(times)
-        p95 = sorted(times)[max(0, math.ceil(0.95 * len(times)) - 1)]
+        p95 = percentile(times, 0.95)
         rows.append((method, median * 1000, p95 * 1000, median / baseline))
     worst_aga = max(r[3] for r in rows if r[0].startswith("AGA"))
     verdict = "met" if worst_aga <= TARGET_RATIO else "MISSED"

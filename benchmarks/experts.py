@@ -20,9 +20,8 @@ from lerobot_policy_msci.envs import KITCHEN_GYM_ID
 from lerobot_policy_msci.envs.configs import MsciTactilePlaceEnvConfig
 from lerobot_policy_msci.envs.kitchen import SUBTASKS, kitchen_metrics
 from lerobot_policy_msci.envs.record_demos import run_kitchen_expert, run_pusht_expert, run_tactile_place_expert
+from msci_bench.results import bar_chart, header_lines, write_results
 
-sys.path.insert(0, str(Path(__file__).parent))
-from report import bar_chart, header_lines, write_results  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
 

@@ -11,7 +11,6 @@ fails with an error that names what is wrong; the test suite (tests/test_faults.
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import shutil
 import signal
@@ -26,17 +25,13 @@ import torch
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "examples"))
+from msci_bench.results import header_lines, write_results
+from msci_bench.runs import BIN, cli_env, run_cli
+from msci_bench.tiny_policy import DEFAULT_NETWORK, SMALL_NETWORK_ARGS, msci_policy
+from msci_bench.toy_dataset import make_state_image_dataset
 
-from make_toy_dataset import make_state_image_dataset  # noqa: E402
-from report import header_lines, write_results  # noqa: E402
-
-BIN = Path(sys.executable).parent
 OUT = Path(__file__).parent / "results" / "faults" / "faults.md"
 STATE, CAM = "observation.state", "observation.images.cam"
-# A small network so that each lerobot-train run takes seconds.
-SMALL = ("--policy.hidden_dim=64", "--policy.num_heads=4", "--policy.num_encoder_layers=1",
-         "--policy.obs_token_dim=64", "--policy.fusion_num_layers=1", "--policy.codebook_size=64")
 
 
 @dataclass
@@ -60,22 +55,23 @@ class Case:
 # ----------------------------------------------------------------------------- helpers
 
 
-def cli_env(work: Path) -> dict[str, str]:
-    return {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(work / "hf_home"), "WANDB_MODE": "disabled",
-            "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+def work_env(work: Path) -> dict[str, str]:
+    """What each lerobot-train run adds to the CLI environment: a LeRobot home of the work dir's own, no wandb."""
+    return {"HF_LEROBOT_HOME": str(work / "hf_home"), "WANDB_MODE": "disabled"}
 
 
 def train_args(dataset, out: Path, steps: int, batch_size: int, save_freq: int, *extra: str) -> list[str]:
     return [f"--dataset.repo_id={dataset.repo_id}", f"--dataset.root={dataset.root}", "--policy.type=msci",
-            "--policy.push_to_hub=false", "--policy.device=cpu", *SMALL, f"--steps={steps}",
+            "--policy.push_to_hub=false", "--policy.device=cpu", *SMALL_NETWORK_ARGS, f"--steps={steps}",
             f"--batch_size={batch_size}", f"--save_freq={save_freq}", "--log_freq=4", "--num_workers=0",
             "--wandb.enable=false", f"--output_dir={out}", *extra]
 
 
 def lerobot_train(args: list[str], work: Path) -> tuple[int, str]:
-    proc = subprocess.run([str(BIN / "lerobot-train"), *args], cwd=work, env=cli_env(work), capture_output=True,
-                          text=True, timeout=900)
-    return proc.returncode, proc.stdout + proc.stderr
+    """lerobot-train's exit code and output, one thread, in the work dir."""
+    run = run_cli([str(BIN / "lerobot-train"), *args], threads=1, env=work_env(work), cwd=work, timeout=900,
+                  check=False)
+    return run.returncode, run.output
 
 
 def error_line(log: str) -> str:
@@ -234,33 +230,21 @@ def size_one_features(work: Path) -> Outcome:
 
 
 def colliding_keys(work: Path) -> Outcome:
-    from lerobot.configs import FeatureType, PolicyFeature
-    from lerobot_policy_msci import MsciConfig, MsciPolicy
-
-    config = MsciConfig(device="cpu", input_features={
-        "observation.a.b": PolicyFeature(FeatureType.STATE, (3,)),
-        "observation.a__b": PolicyFeature(FeatureType.STATE, (3,)),
-    }, output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))})
     try:
-        MsciPolicy(config)
+        msci_policy({"observation.a.b": (3,), "observation.a__b": (3,)}, 2, DEFAULT_NETWORK)
     except ValueError as error:
         return Outcome(False, f"ValueError: {error}")
     return Outcome(True, "built a policy")
 
 
 def empty_action(work: Path) -> Outcome:
-    from lerobot.configs import FeatureType, PolicyFeature
-    from lerobot_policy_msci import MsciConfig, MsciPolicy
-
     try:  # LeRobot refuses to write such a dataset; a config built by hand still reaches the policy.
         dataset(work, "empty_action", with_image=False, action_dim=0)
         recorded = "LeRobot wrote the dataset"
     except ValueError as error:
         recorded = f"LeRobot refuses to record it ({error})"
-    config = MsciConfig(device="cpu", input_features={STATE: PolicyFeature(FeatureType.STATE, (4,))},
-                        output_features={"action": PolicyFeature(FeatureType.ACTION, (0,))})
     try:
-        MsciPolicy(config)
+        msci_policy({STATE: (4,)}, 0, DEFAULT_NETWORK)
     except ValueError as error:
         return Outcome(False, f"{recorded}; a policy built by hand: ValueError: {error}")
     return Outcome(True, f"{recorded}; a policy was built")
@@ -282,8 +266,9 @@ def kill_during_checkpoint_write(work: Path) -> Outcome:
     if code:
         return failed_run(code, log)
     partial = runs["killed"] / "checkpoints" / "000016"
+    # Popen, not run_cli: the run is killed from here mid-write.
     proc = subprocess.Popen([str(BIN / "lerobot-train"), *train_args(data, runs["killed"], 24, 4, 8)], cwd=work,
-                            env=cli_env(work), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            env=cli_env(1, work_env(work)), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     # Kill as soon as the checkpoint's first file appears: mid-write.
     while proc.poll() is None and not (partial.exists() and any(p.is_file() for p in partial.rglob("*"))):
         time.sleep(0.0005)
@@ -396,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
     lines = header_lines("Faults tried as a hostile user would, and what each now gets", False,
                          "python benchmarks/faults.py " + " ".join(sys.argv[1:] if argv is None else argv),
                          ["each case builds its own toy dataset or checkpoint; lerobot-train runs use a small "
-                          "network (" + " ".join(SMALL) + ")"])
+                          "network (" + " ".join(SMALL_NETWORK_ARGS) + ")"])
     lines += ["| case | fault | tried through | what the user now gets | holds |", "|---|---|---|---|---|", *rows]
     write_results(args.out, lines, raw)
     return 0 if all(r["as_expected"] for r in raw.values()) else 1

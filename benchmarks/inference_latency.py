@@ -14,21 +14,19 @@ for that tick to be on time.
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
 import sys
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
 from tqdm import tqdm
 
-from lerobot.configs import FeatureType, PolicyFeature
-from lerobot_policy_msci import MsciConfig, MsciPolicy
-
-sys.path.insert(0, str(Path(__file__).parent))
-from report import bar_chart, header_lines, write_results  # noqa: E402
+from lerobot_policy_msci import MsciPolicy
+from msci_bench.latency import checkpoint_latency, measure
+from msci_bench.results import bar_chart, header_lines, write_results
+from msci_bench.stats import percentile
+from msci_bench.tiny_policy import DEFAULT_NETWORK, TINY_NETWORK, msci_policy
 
 RESULTS = Path(__file__).parent / "results"
 CONTROL_HZ = 30
@@ -41,13 +39,9 @@ CONFIGS = {
 }
 
 
-def make_policy(camera, nfe: int, size: dict) -> MsciPolicy:
-    inputs = {"observation.state": PolicyFeature(FeatureType.STATE, (6,))}
-    if camera:
-        inputs["observation.images.front"] = PolicyFeature(FeatureType.VISUAL, camera)
-    cfg = MsciConfig(device="cpu", input_features=inputs, num_inference_steps=nfe,
-                     output_features={"action": PolicyFeature(FeatureType.ACTION, (6,))}, **size)
-    return MsciPolicy(cfg).eval()
+def make_policy(camera, nfe: int, network: dict) -> MsciPolicy:
+    inputs = {"observation.state": (6,), **({"observation.images.front": camera} if camera else {})}
+    return msci_policy(inputs, 6, network, num_inference_steps=nfe).eval()
 
 
 def frame(camera) -> dict:
@@ -55,55 +49,6 @@ def frame(camera) -> dict:
     if camera:
         obs["observation.images.front"] = torch.rand(1, *camera)
     return obs
-
-
-def percentile(values: list[float], q: float) -> float:
-    ordered = sorted(values)
-    return ordered[max(0, math.ceil(q * len(ordered)) - 1)]
-
-
-def measure(policy, make_frame: Callable[[], dict], chunks: int) -> dict:
-    """Per-call select_action times of any LeRobot policy with an action queue, in ms: the calls that
-    generate a new chunk and the ones that pop the queue, after 3 warm-up chunks."""
-    chunk_ms, queue_ms = [], []
-    policy.reset()
-    with torch.inference_mode():
-        for _ in range(3):  # warm-up chunks
-            for _ in range(policy.config.n_action_steps):
-                policy.select_action(make_frame())
-        for _ in range(chunks):
-            for call in range(policy.config.n_action_steps):
-                obs = make_frame()
-                start = time.perf_counter()
-                policy.select_action(obs)
-                elapsed = (time.perf_counter() - start) * 1000
-                (chunk_ms if call == 0 else queue_ms).append(elapsed)
-    n = policy.config.n_action_steps
-    return {"chunk_ms": chunk_ms, "queue_ms": queue_ms,
-            "amortised_ms": (sum(chunk_ms) + sum(queue_ms)) / (len(chunk_ms) * n)}
-
-
-def load_checkpoint(checkpoint: Path, overrides: Sequence[str] = ()):
-    """Any LeRobot policy from a ``pretrained_model`` folder, in eval mode on the CPU, with
-    ``--policy.<field>=<value>`` overrides applied as lerobot-eval applies them."""
-    from lerobot.configs import PreTrainedConfig
-    from lerobot.policies.factory import get_policy_class
-
-    # LeRobot's own parser (draccus), as lerobot-eval applies --policy.* to a checkpoint's config.
-    cfg = PreTrainedConfig.from_pretrained(checkpoint, cli_overrides=[arg.replace("--policy.", "--", 1)
-                                                                      for arg in overrides])
-    cfg.device = "cpu"
-    return get_policy_class(cfg.type).from_pretrained(checkpoint, config=cfg).eval()
-
-
-def checkpoint_latency(checkpoint: Path, overrides: Sequence[str], chunks: int) -> dict:
-    """select_action times of a trained policy, batch 1, on random observations of its input shapes."""
-    policy = load_checkpoint(checkpoint, overrides)
-    shapes = {key: tuple(ft.shape) for key, ft in policy.config.input_features.items()}
-    generator = torch.Generator().manual_seed(0)
-    result = measure(policy, lambda: {k: torch.rand(1, *s, generator=generator) for k, s in shapes.items()}, chunks)
-    result["parameters"] = sum(p.numel() for p in policy.parameters())
-    return result
 
 
 def print_checkpoint_latency(checkpoint: Path, overrides: Sequence[str], chunks: int) -> dict:
@@ -127,19 +72,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.checkpoint is not None:
         print_checkpoint_latency(args.checkpoint, args.override, args.chunks)
         return 0
-    size = {}
+    network = DEFAULT_NETWORK
     configs = CONFIGS
     if args.smoke:
         args.chunks = 2
-        size = dict(hidden_dim=32, num_heads=2, num_encoder_layers=1, obs_token_dim=32, fusion_num_layers=1,
-                    fusion_num_heads=2)
+        network = TINY_NETWORK
         configs = {k: ((3, 32, 32) if v[0] else None, v[1]) for k, v in CONFIGS.items()}
     out = args.out or RESULTS / "inference_latency" / ("inference_latency" + ("_smoke" if args.smoke else "") + ".md")
 
     torch.manual_seed(0)
     raw, rows, n_params = {}, [], {}
     for name, (camera, nfe) in tqdm(configs.items(), desc="configurations"):
-        policy = make_policy(camera, nfe, size)
+        policy = make_policy(camera, nfe, network)
         n_params[name] = sum(p.numel() for p in policy.parameters())
         raw[name] = measure(policy, lambda: frame(camera), args.chunks)
         chunk = raw[name]["chunk_ms"]

@@ -21,7 +21,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 import learning_curve
-from report import bar_chart, header_lines, one_sided_fisher_p, write_results
+from msci_bench.results import bar_chart, header_lines, write_results
+from msci_bench.stats import one_sided_fisher_p
 
 OUT = Path(__file__).parent / "results" / "inference_settings" / "kitchen_one_subtask.md"
 SETTINGS = {

@@ -32,8 +32,9 @@ from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
-from report import header_lines, line_chart, write_results
-from side_by_side import BIN, KITCHEN_ENV_ARGS, run_logged, task_metrics
+from msci_bench.results import header_lines, line_chart, write_results
+from msci_bench.runs import BIN, run_logged
+from msci_bench.tasks import KITCHEN_ENV_ARGS, task_metrics
 
 RESULTS = Path(__file__).parent / "results"
 TASK = "kitchen_one_subtask"

@@ -40,9 +40,7 @@ from lerobot_policy_msci import MsciPolicy
 from lerobot_policy_msci.envs.configs import TACTILE_PLACE_FRONT_FEATURE, MsciTactilePlaceEnvConfig
 from lerobot_policy_msci.envs.tactile_place import MsciTactilePlaceEnv
 from lerobot_policy_msci.envs.tactile_place_expert import TactilePlaceExpert
-
-sys.path.insert(0, str(Path(__file__).parent))
-from report import grouped_bar_chart, header_lines, write_results  # noqa: E402
+from msci_bench.results import grouped_bar_chart, header_lines, write_results
 
 RESULTS = Path(__file__).parent / "results"
 # The observation features the env type gives a policy.

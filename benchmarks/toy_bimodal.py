@@ -20,11 +20,10 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from lerobot.configs import FeatureType, PolicyFeature
-from lerobot_policy_msci import MsciConfig, MsciPolicy
-
-sys.path.insert(0, str(Path(__file__).parent))
-from report import header_lines, line_chart, write_results  # noqa: E402
+from lerobot_policy_msci import MsciPolicy
+from msci_bench.results import header_lines, line_chart, write_results
+from msci_bench.stats import mean_std
+from msci_bench.tiny_policy import msci_policy
 
 RESULTS = Path(__file__).parent / "results"
 MODE = 0.8
@@ -40,15 +39,9 @@ METHODS = {
 
 
 def make_policy(steps: int, overrides: dict) -> MsciPolicy:
-    cfg = MsciConfig(
-        device="cpu", n_obs_steps=1, horizon=4, n_action_steps=4, drop_n_last_frames=0,
-        input_features={"observation.state": PolicyFeature(FeatureType.STATE, (2,))},
-        output_features={"action": PolicyFeature(FeatureType.ACTION, (1,))},
-        hidden_dim=32, num_heads=2, num_encoder_layers=1, obs_token_dim=32, fusion_num_layers=1,
-        fusion_num_heads=2, codebook_size=256, aga_n_start=min(500, steps // 4),
-        consistency_schedule_steps=steps, **overrides,
-    )
-    return MsciPolicy(cfg)
+    return msci_policy({"observation.state": (2,)}, 1, n_obs_steps=1, horizon=4, n_action_steps=4,
+                       drop_n_last_frames=0, codebook_size=256, aga_n_start=min(500, steps // 4),
+                       consistency_schedule_steps=steps, **overrides)
 
 
 def toy_batch(batch_size: int) -> dict:
@@ -98,9 +91,6 @@ def main(argv: list[str] | None = None) -> int:
     for method, seed in tqdm(jobs, desc="train + score"):
         raw.setdefault(method, []).append(
             train_and_score(METHODS[method], seed, args.steps, args.batch_size, args.samples))
-
-    def mean_std(values):
-        return statistics.mean(values), statistics.stdev(values) if len(values) > 1 else 0.0
 
     summary = {m: {n: mean_std([r["scores"][n]["hit_rate"] for r in runs]) for n in NFES} for m, runs in raw.items()}
     command = "python benchmarks/toy_bimodal.py " + " ".join(argv if argv is not None else sys.argv[1:])

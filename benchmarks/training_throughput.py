@@ -16,7 +16,6 @@ import statistics
 import time
 from pathlib import Path
 
-import draccus
 import torch
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
@@ -25,7 +24,8 @@ from lerobot.policies.factory import make_policy, make_pre_post_processors
 from tqdm import tqdm
 
 from learning_curve import DEMO_TRAIN_ARGS, EMA, FAST
-from report import bar_chart, header_lines, write_results
+from msci_bench.overrides import policy_config
+from msci_bench.results import bar_chart, header_lines, write_results
 
 from lerobot_policy_msci import MsciConfig
 
@@ -42,16 +42,16 @@ SETTINGS = {
 SPLITS = ((1, 1), (2, 0), (1, 2), (2, 1))
 
 
-def policy_config(args: tuple[str, ...]) -> MsciConfig:
-    """The config lerobot-train would build from these --policy.* arguments, read by LeRobot's parser (draccus)."""
-    cli = [arg.replace("--policy.", "--", 1) for arg in (*DEMO_TRAIN_ARGS, *args) if arg != "--policy.type=msci"]
-    return draccus.parse(MsciConfig, args=[*cli, "--device=cpu", "--push_to_hub=false"])
+def setting_config(args: tuple[str, ...]) -> MsciConfig:
+    """The config lerobot-train would build from `make demo`'s settings and a setting's --policy.* arguments, on
+    the CPU."""
+    return policy_config([*DEMO_TRAIN_ARGS, *args, "--policy.device=cpu", "--policy.push_to_hub=false"])
 
 
 def measure(name: str, args: tuple[str, ...], threads: int, workers: int, root: Path, batch_size: int,
             warmup: int, steps: int) -> dict:
     torch.set_num_threads(threads)
-    cfg = policy_config(args)
+    cfg = setting_config(args)
     meta = LeRobotDatasetMetadata("local/throughput", root=root)
     dataset = LeRobotDataset("local/throughput", root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta))
     policy = make_policy(cfg, ds_meta=meta).train()

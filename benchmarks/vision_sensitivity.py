@@ -35,10 +35,8 @@ from lerobot_policy_msci.encoders import ImageEncoder
 from lerobot_policy_msci.envs.configs import TACTILE_PLACE_FRONT_FEATURE
 from lerobot_policy_msci.envs.tactile_place import MsciTactilePlaceEnv
 from lerobot_policy_msci.envs.tactile_place_expert import TactilePlaceExpert
-
-sys.path.insert(0, str(Path(__file__).parent))
-from report import header_lines, line_chart, write_results  # noqa: E402
-from tactile_place_stages import checkpoints, observation_batch  # noqa: E402
+from msci_bench.results import header_lines, line_chart, write_results
+from tactile_place_stages import checkpoints, observation_batch
 
 RESULTS = Path(__file__).parent / "results"
 # The ResNet-18 trunk's children (conv, norm, relu, maxpool, layer1..layer4) after which the spread is read.

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamWConfig
+from lerobot.policies.rtc.configuration_rtc import RTCConfig
 from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
 
 from .aga import GRADIENT_MODES
@@ -138,6 +139,10 @@ class MsciConfig(PreTrainedConfig):
             at every control step, and each executed action the mean of every chunk's prediction for that
             step, weighted exp(-coeff·i) with i = 0 the oldest (ACT uses 0.01). Needs n_action_steps = 1.
             None executes n_action_steps actions of each chunk.
+        rtc_config: Real-Time Chunking (LeRobot's RTCConfig), set by `lerobot-rollout --inference.type=rtc`:
+            each chunk is generated while the previous one is still executing, with its first actions guided
+            toward the previous chunk's left-over ones. None (the default) generates chunks as they are.
+            Needs n_obs_steps = 1: the RTC thread sees observations at its own rate, not once per control step.
 
         do_mask_loss_for_padding: Leave copy-padded actions past the episode end out of the losses.
         on_nonfinite_batch: What a training batch with NaN or inf (or non-finite losses) does: "raise" stops
@@ -222,6 +227,7 @@ class MsciConfig(PreTrainedConfig):
     codebook_seed: int = 0
     num_inference_steps: int = 1
     temporal_ensemble_coeff: float | None = None
+    rtc_config: RTCConfig | None = None
 
     # Loss.
     do_mask_loss_for_padding: bool = False
@@ -313,6 +319,8 @@ class MsciConfig(PreTrainedConfig):
         _require(self.temporal_ensemble_coeff is None or self.n_action_steps == 1, "n_action_steps",
                  f"1 with temporal_ensemble_coeff={self.temporal_ensemble_coeff} (a new chunk every step)",
                  self.n_action_steps)
+        if self.rtc_config is not None and self.rtc_config.enabled:
+            self.check_rtc_compatible()
         _require(self.on_nonfinite_batch in ("raise", "skip"), "on_nonfinite_batch", 'one of ["raise", "skip"]',
                  self.on_nonfinite_batch)
 
@@ -321,6 +329,15 @@ class MsciConfig(PreTrainedConfig):
                  "> 0, or None for optimizer_lr", self.optimizer_lr_backbone)
         _require(self.optimizer_grad_clip_norm > 0.0, "optimizer_grad_clip_norm", "> 0", self.optimizer_grad_clip_norm)
         _require(self.scheduler_warmup_steps >= 0, "scheduler_warmup_steps", ">= 0", self.scheduler_warmup_steps)
+
+    def check_rtc_compatible(self) -> None:
+        """Real-Time Chunking's requirements; checked again when lerobot-rollout enables RTC on a loaded policy."""
+        _require(self.n_obs_steps == 1, "n_obs_steps",
+                 "1 for Real-Time Chunking (its thread sees observations at its own rate, so a history of "
+                 "several frames would not be one control step apart); train with --policy.n_obs_steps=1 or use "
+                 "--inference.type=sync", self.n_obs_steps)
+        _require(self.temporal_ensemble_coeff is None, "temporal_ensemble_coeff",
+                 "None with Real-Time Chunking (RTC blends the chunks itself)", self.temporal_ensemble_coeff)
 
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(

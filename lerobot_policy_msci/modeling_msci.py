@@ -8,6 +8,7 @@ one step by default.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import logging
 from collections import deque
@@ -20,6 +21,7 @@ from torch import Tensor, nn
 
 from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.policies.rtc.modeling_rtc import RTCProcessor
 from lerobot.policies.utils import populate_queues
 from lerobot.utils.device_utils import resolve_safetensors_device
 from lerobot.utils.constants import ACTION, OBS_PREFIX
@@ -32,7 +34,7 @@ from .ema import WeightAverage
 from .encoders import ObservationEncoder
 from .objectives import make_objective
 from .processor_msci import check_stats_are_finite
-from .shortcut import euler_sample
+from .shortcut import VelocityFn, euler_sample
 from .udit1d import UDiT1d
 
 logger = logging.getLogger(__name__)
@@ -87,6 +89,8 @@ class MsciPolicy(PreTrainedPolicy):
             ACTTemporalEnsembler(config.temporal_ensemble_coeff, config.horizon - config.n_obs_steps + 1)
             if config.temporal_ensemble_coeff is not None else None
         )
+        self.rtc_processor: RTCProcessor | None = None
+        self.init_rtc_processor()
         self.reset()
 
     @classmethod
@@ -148,9 +152,34 @@ class MsciPolicy(PreTrainedPolicy):
 
     # ----------------------------------------------------------------------------- inference
 
+    def supports_rtc(self) -> bool:
+        return True
+
+    def init_rtc_processor(self) -> None:
+        """Build the Real-Time Chunking guidance from ``config.rtc_config`` (lerobot-rollout calls this after
+        setting it for ``--inference.type=rtc``)."""
+        rtc = self.config.rtc_config
+        if rtc is None or not rtc.enabled:
+            self.rtc_processor = None
+            return
+        self.config.check_rtc_compatible()
+        # Each Euler step of size 1/N moves the prefix by weight/N of its distance to the left-over actions, so
+        # a weight above N overshoots them (LeRobot's default of 10 suits pi0's 10 steps, not one step).
+        steps = self.config.num_inference_steps
+        if rtc.max_guidance_weight > steps:
+            logger.info("msci RTC: max_guidance_weight %s lowered to num_inference_steps=%d", rtc.max_guidance_weight,
+                        steps)
+            rtc = dataclasses.replace(rtc, max_guidance_weight=float(steps))
+        self.rtc_processor = RTCProcessor(rtc)
+
     @torch.no_grad()
-    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
-        """(B, n_action_steps, action_dim) actions starting at the current observation.
+    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None,
+                             inference_delay: int | None = None, prev_chunk_left_over: Tensor | None = None,
+                             execution_horizon: int | None = None) -> Tensor:
+        """Actions starting at the current observation: (B, n_action_steps, action_dim), or under Real-Time
+        Chunking the whole rest of the chunk, its first actions guided toward ``prev_chunk_left_over`` (the
+        previous chunk's unexecuted normalized actions; ``inference_delay`` of them execute while this one is
+        generated).
 
         ``batch`` holds either single frames, (B, ...) per feature, which are appended to the observation
         history (the first frame fills it), or whole histories, (B, n_obs_steps, ...). ``noise`` of shape
@@ -161,7 +190,32 @@ class MsciPolicy(PreTrainedPolicy):
             observations = self._history()
         else:
             observations = self._stacked_observations(batch, allow_extra=False)
-        return self._chunk(observations, noise)
+        if self.rtc_processor is None:
+            return self._chunk(observations, noise)
+        guidance = self._rtc_guidance(prev_chunk_left_over, inference_delay or 0, execution_horizon)
+        return self._chunk(observations, noise, self.config.horizon, guidance)
+
+    def _rtc_guidance(self, prev_chunk_left_over: Tensor | None, inference_delay: int,
+                      execution_horizon: int | None):
+        """Wrap a velocity function in LeRobot's RTC guidance, which runs time the other way (noise at 1,
+        velocity toward the noise), over the actions from the current step on."""
+        start = self.config.n_obs_steps - 1
+        processor = self.rtc_processor
+
+        def guide(velocity_fn: VelocityFn) -> VelocityFn:
+            def guided(x: Tensor, t: Tensor, d: Tensor) -> Tensor:
+                past = x[:, :start]
+                velocity = {}
+
+                def reversed_velocity(future: Tensor) -> Tensor:
+                    velocity["full"] = velocity_fn(torch.cat([past, future], dim=1), t, d)
+                    return -velocity["full"][:, start:]
+
+                future = -processor.denoise_step(x[:, start:], prev_chunk_left_over, inference_delay,
+                                                 1.0 - float(t[0]), reversed_velocity, execution_horizon)
+                return torch.cat([velocity["full"][:, :start], future], dim=1)
+            return guided
+        return guide
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
@@ -180,9 +234,10 @@ class MsciPolicy(PreTrainedPolicy):
         """The network that generates actions: the moving average of the weights when it is enabled."""
         return self.model if self.ema is None else self.ema.average
 
-    def _chunk(self, observations: dict[str, Tensor], noise: Tensor | None, length: int | None = None) -> Tensor:
+    def _chunk(self, observations: dict[str, Tensor], noise: Tensor | None, length: int | None = None,
+               guidance=None) -> Tensor:
         """Up to ``length`` (default n_action_steps) actions from the current observation on."""
-        actions = self.inference_model.generate(observations, self.config.num_inference_steps, noise)
+        actions = self.inference_model.generate(observations, self.config.num_inference_steps, noise, guidance)
         if not torch.isfinite(actions).all():
             raise ValueError(f"msci: the generated actions are not finite; {self._nonfinite_cause(observations)}")
         start = self.config.n_obs_steps - 1
@@ -383,8 +438,10 @@ class MsciModel(nn.Module):
         for ema, online in zip(self.ema_velocity.parameters(), self.velocity.parameters(), strict=True):
             ema.lerp_(online, 1.0 - decay)
 
-    def generate(self, observations: dict[str, Tensor], num_steps: int, noise: Tensor | None = None) -> Tensor:
-        """Sample (B, horizon, action_dim) normalized actions in ``num_steps`` Euler steps."""
+    def generate(self, observations: dict[str, Tensor], num_steps: int, noise: Tensor | None = None,
+                 guidance=None) -> Tensor:
+        """Sample (B, horizon, action_dim) normalized actions in ``num_steps`` Euler steps; ``guidance`` wraps
+        the sampler's velocity function (Real-Time Chunking)."""
         cond = self.obs_encoder(observations)
         batch_size = cond.shape[0]
         if noise is None:
@@ -392,7 +449,10 @@ class MsciModel(nn.Module):
         expected = (batch_size, *self.codebook.sample_shape)
         if tuple(noise.shape) != expected:
             raise ValueError(f"noise: expected shape {expected}, got {tuple(noise.shape)}")
-        return euler_sample(self.objective.sampling_velocity(self, cond), noise.to(cond.dtype), num_steps)
+        velocity_fn = self.objective.sampling_velocity(self, cond)
+        if guidance is not None:
+            velocity_fn = guidance(velocity_fn)
+        return euler_sample(velocity_fn, noise.to(cond.dtype), num_steps)
 
     def compute_losses(self, observations: dict[str, Tensor], actions: Tensor, training_step: int,
                        action_is_pad: Tensor | None, generator: torch.Generator | None = None

@@ -2,16 +2,14 @@
 
 import json
 import shutil
-import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+import aga_step_cost
 from lerobot_policy_msci.envs.configs import TACTILE_PLACE_FRONT_FEATURE, TACTILE_PLACE_TACTILE_FEATURES
-
-sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
-
-import aga_step_cost  # noqa: E402
+from msci_bench import runs, stats, suites, tasks
 
 
 def test_aga_step_cost_smoke_writes_a_table(tmp_path):
@@ -94,11 +92,11 @@ def test_side_by_side_smoke_trains_evaluates_and_tables_msci_and_diffusion(tmp_p
     # settings stops the runner with the setting named, or with --reuse-changed is reused and listed.
     work = tmp_path / "work"
     msci_command = raw["train"]["msci/seed0"]["command"].split()
-    assert side_by_side.run_differences(msci_command, work / "train" / "msci" / "seed0") == []
-    changed = side_by_side.Method(("--policy.hidden_dim=32",), side_by_side.nfe_variants(1), "msci, narrower")
+    assert runs.run_differences(msci_command, work / "train" / "msci" / "seed0") == []
+    changed = suites.Method(("--policy.hidden_dim=32",), suites.nfe_variants(1), "msci, narrower")
     with pytest.raises(RuntimeError, match="policy.hidden_dim is 128 in the run, 32 now"):
-        side_by_side.train("msci", changed, 0, "kitchen", work / "demos", work, side_by_side.SMOKE_BUDGET, threads=1)
-    monkeypatch.setitem(side_by_side.SUITES["main"], "msci", changed)
+        runs.train("msci", changed, 0, "kitchen", work / "demos", work, runs.SMOKE_BUDGET, threads=1)
+    monkeypatch.setitem(suites.SUITES["main"], "msci", changed)
     assert side_by_side.main(["--smoke", "--work-dir", str(work), "--out", str(out), "--reuse-changed"]) == 0
     text = out.read_text()
     assert "## Reused runs whose settings differ from this invocation's" in text
@@ -245,25 +243,21 @@ def test_offset_carry_over_is_the_slope_of_the_x_error_on_the_in_hand_offset():
 def test_side_by_side_kitchen_tasks_score_the_subtasks_their_episodes_need():
     """The one-subtask Kitchen task records and evaluates with one subtask per episode and reports p1 only;
     the four-subtask task reports p1..p4 from the same per-episode counts of completed subtasks."""
-    import side_by_side
-
-    one = side_by_side.TASKS["kitchen_one_subtask"]
+    one = tasks.TASKS["kitchen_one_subtask"]
     assert ("--num-subtasks", "1") == one.record_args[-2:] and "--env.num_subtasks=1" in one.env_args
     eval_info = {"per_task": [{"metrics": {"sum_rewards": [1.0, 0.0, 1.0, 1.0]}}]}
-    assert side_by_side.task_metrics("kitchen_one_subtask", eval_info) == {"p1": 0.75}
-    assert side_by_side.task_metrics("kitchen", eval_info) == {"p1": 0.75, "p2": 0.0, "p3": 0.0, "p4": 0.0}
+    assert tasks.task_metrics("kitchen_one_subtask", eval_info) == {"p1": 0.75}
+    assert tasks.task_metrics("kitchen", eval_info) == {"p1": 0.75, "p2": 0.0, "p3": 0.0, "p4": 0.0}
     with pytest.raises(ValueError, match="num_subtasks"):
-        side_by_side.task_metrics("kitchen_one_subtask", {"per_task": [{"metrics": {"sum_rewards": [2.0]}}]})
+        tasks.task_metrics("kitchen_one_subtask", {"per_task": [{"metrics": {"sum_rewards": [2.0]}}]})
 
 
 def test_side_by_side_targets_are_checked_for_every_msci_objective_in_the_suite():
     """Each msci* method is held to the targets against the baselines present; the AGA step cost only where
     AGA trains; a miss is reported as one. The p values (pooled 40 episodes a side) agree with
     scipy.stats.fisher_exact(..., alternative="greater")."""
-    import side_by_side
-
-    methods = {name: side_by_side.MAIN_METHODS[name] for name in ("msci", "shortcut", "flow_matching", "diffusion")}
-    methods["msci_no_aga_mean_frac8"] = side_by_side.CONSISTENCY_METHODS["msci_no_aga_mean_frac8"]
+    methods = {name: suites.MAIN_METHODS[name] for name in ("msci", "shortcut", "flow_matching", "diffusion")}
+    methods["msci_no_aga_mean_frac8"] = suites.CONSISTENCY_METHODS["msci_no_aga_mean_frac8"]
     seeds = [0, 1]
     p1 = {("msci", "1 NFE"): [0.50, 0.40], ("msci_no_aga_mean_frac8", "1 NFE"): [0.30, 0.30],
           ("shortcut", "1 NFE"): [0.40, 0.40], ("diffusion", "DDPM 100"): [0.45, 0.45]}
@@ -274,7 +268,7 @@ def test_side_by_side_targets_are_checked_for_every_msci_objective_in_the_suite(
     update_s = {"msci": 0.6, "msci_no_aga_mean_frac8": 0.3, "shortcut": 0.3, "flow_matching": 0.2, "diffusion": 0.3}
     trained = {(name, s): {"update_s": update_s[name]} for name in methods for s in seeds}
 
-    lines = side_by_side.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"])
+    lines = stats.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"])
     targets = [line for line in lines if line.startswith("- ")]
     assert targets == [
         "- met: msci 1 NFE >= Shortcut 1 NFE: p1 0.450 vs 0.400 (18/40 vs 16/40 episodes, one-sided Fisher p 0.41)",
@@ -288,14 +282,12 @@ def test_side_by_side_targets_are_checked_for_every_msci_objective_in_the_suite(
         " (12/40 vs 18/40 episodes, one-sided Fisher p 0.95)",
         "- **missed**: msci_no_aga_mean_frac8 chunk latency >= 30x lower than diffusion DDPM 100: 20x",
     ]
-    assert side_by_side.target_lines({"flow_matching": methods["flow_matching"]}, trained, evaluated, latencies,
-                                     seeds, ["p1"]) == []
+    assert stats.target_lines({"flow_matching": methods["flow_matching"]}, trained, evaluated, latencies,
+                              seeds, ["p1"]) == []
     # `--train-arg` comes after a method's own arguments: AGA turned off (or on) there decides the step-cost line.
-    aga_off = side_by_side.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"],
-                                        ("--policy.use_aga=false",))
+    aga_off = stats.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"], ("--policy.use_aga=false",))
     assert not any("AGA training step" in line for line in aga_off)
-    aga_on = side_by_side.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"],
-                                       ("--policy.use_aga=true",))
+    aga_on = stats.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"], ("--policy.use_aga=true",))
     assert "- met: msci_no_aga_mean_frac8: an AGA training step <= 2.5x a plain flow-matching step: 1.50x" in aga_on
 
 
@@ -308,14 +300,12 @@ def test_side_by_side_targets_are_checked_for_every_msci_objective_in_the_suite(
 def test_side_by_side_touch_target_is_met_only_beyond_noise(touch_hits, no_touch_hits, verdict):
     """"Touch helps" claims a gain: a higher mean success is not enough, the pooled episodes must show it
     (one-sided Fisher p < 0.05); a loss is a miss only on the same test."""
-    import side_by_side
-
-    methods = dict(side_by_side.TOUCH_METHODS)
+    methods = dict(suites.TOUCH_METHODS)
     seeds = [0, 1]
     hits = {"vision_tactile": touch_hits, "vision_only": no_touch_hits}
     evaluated = {(name, "1 NFE", s): {"success": hits[name][i] / 50, "n_episodes": 50}
                  for name in methods for i, s in enumerate(seeds)}
-    lines = side_by_side.target_lines(methods, {}, evaluated, {}, seeds, ["success"])
+    lines = stats.target_lines(methods, {}, evaluated, {}, seeds, ["success"])
     targets = [line for line in lines if line.startswith("- ")]
     assert len(targets) == 1 and targets[0].startswith(f"- {verdict}"), targets
     assert f"({sum(touch_hits)}/100 vs {sum(no_touch_hits)}/100 episodes, one-sided Fisher p" in targets[0]
@@ -365,35 +355,29 @@ def test_vision_sensitivity_measures():
 def test_one_sided_fisher_p_is_the_hypergeometric_tail():
     """Worked by hand: 2 of 2 against 0 of 2 pools 2 successes; a takes both in 1 of the C(4, 2) = 6 ways.
     The test is one-sided (a's gain), so swapping the sides gives the other tail, and bad counts are refused."""
-    from report import one_sided_fisher_p
-
-    assert one_sided_fisher_p(2, 2, 0, 2) == pytest.approx(1 / 6)
-    assert one_sided_fisher_p(0, 2, 2, 2) == pytest.approx(1.0)
-    assert one_sided_fisher_p(1, 2, 1, 2) == pytest.approx(5 / 6)  # P(a gets 1 or 2 of the 2 pooled)
+    assert stats.one_sided_fisher_p(2, 2, 0, 2) == pytest.approx(1 / 6)
+    assert stats.one_sided_fisher_p(0, 2, 2, 2) == pytest.approx(1.0)
+    assert stats.one_sided_fisher_p(1, 2, 1, 2) == pytest.approx(5 / 6)  # P(a gets 1 or 2 of the 2 pooled)
     with pytest.raises(ValueError, match=r"successes_b must be in \[0, episodes_b=3\], got 4"):
-        one_sided_fisher_p(1, 2, 4, 3)
+        stats.one_sided_fisher_p(1, 2, 4, 3)
 
 
 def test_side_by_side_pusht_metrics_and_every_task_plots_one_of_its_metrics():
     """PushT reports success and mean max coverage (gym-pusht's reward is coverage / 0.95, clipped); each task's
     plotted metric is one the task reports."""
-    import side_by_side
-
     eval_info = {"per_task": [{"metrics": {"successes": [True, False], "max_rewards": [1.0, 0.2],
                                            "sum_rewards": [1.0, 0.0]}}]}
-    assert side_by_side.task_metrics("pusht", eval_info) == pytest.approx({"success": 0.5, "max_coverage": 0.57})
-    for name, task in side_by_side.TASKS.items():
-        assert task.headline in side_by_side.task_metrics(name, eval_info), name
+    assert tasks.task_metrics("pusht", eval_info) == pytest.approx({"success": 0.5, "max_coverage": 0.57})
+    for name, task in tasks.TASKS.items():
+        assert task.headline in tasks.task_metrics(name, eval_info), name
 
 
 def test_side_by_side_reuses_an_evaluation_only_with_the_same_lerobot_eval_arguments(tmp_path, monkeypatch):
     """A finished evaluation of 20 episodes is not reported as one of 50: another episode count runs again."""
-    import side_by_side
-
-    runs = []
+    calls = []
 
     def fake_lerobot_eval(cmd, log, threads):
-        runs.append(cmd)
+        calls.append(cmd)
         n_episodes = int(next(a for a in cmd if a.startswith("--eval.n_episodes=")).split("=")[1])
         out_dir = Path(next(a for a in cmd if a.startswith("--output_dir=")).split("=", 1)[1])
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -402,21 +386,20 @@ def test_side_by_side_reuses_an_evaluation_only_with_the_same_lerobot_eval_argum
                                                             "per_task": per_task}))
         return 1.0, 0
 
-    monkeypatch.setattr(side_by_side, "run_logged", fake_lerobot_eval)
-    variant = side_by_side.nfe_variants(1)[0]
-    budget = side_by_side.replace(side_by_side.SMOKE_BUDGET, eval_episodes=20)
-    first = side_by_side.evaluate("msci", variant, 0, "pusht", tmp_path, budget, threads=1)
-    assert side_by_side.evaluate("msci", variant, 0, "pusht", tmp_path, budget, threads=1) == first
-    assert len(runs) == 1
-    more = side_by_side.evaluate("msci", variant, 0, "pusht", tmp_path,
-                                 side_by_side.replace(budget, eval_episodes=50), threads=1)
-    assert (first["n_episodes"], more["n_episodes"], len(runs)) == (20, 50, 2)
+    monkeypatch.setattr(runs, "run_logged", fake_lerobot_eval)
+    variant = suites.nfe_variants(1)[0]
+    budget = replace(runs.SMOKE_BUDGET, eval_episodes=20)
+    first = runs.evaluate("msci", variant, 0, "pusht", tmp_path, budget, threads=1)
+    assert runs.evaluate("msci", variant, 0, "pusht", tmp_path, budget, threads=1) == first
+    assert len(calls) == 1
+    more = runs.evaluate("msci", variant, 0, "pusht", tmp_path, replace(budget, eval_episodes=50), threads=1)
+    assert (first["n_episodes"], more["n_episodes"], len(calls)) == (20, 50, 2)
 
 
 def test_line_chart_dodges_only_the_points_that_series_share_and_keeps_their_order():
     """Nine one-NFE ablation points at NFE 1 hid each other: the points at a shared x are spread apart in series
     order, and an x only one series has (the default's 3, 5, 10 NFE) stays where it is."""
-    from report import LOG_DODGE_SPAN, log_dodged_xs
+    from msci_bench.results import LOG_DODGE_SPAN, log_dodged_xs
 
     drawn = log_dodged_xs([[1, 3, 10], [1], [1], [1, 10]])
     at_one = [xs[0] for xs in drawn]
@@ -517,20 +500,20 @@ def test_training_throughput_smoke_times_the_loop_the_loader_and_the_step(tmp_pa
 def test_throughput_settings_parse_booleans_and_numbers_as_lerobot_train_would():
     import training_throughput
 
-    cfg = training_throughput.policy_config(("--policy.use_ema_weights=true", "--policy.actions_per_token=2",
-                                             "--policy.use_aga=false"))
+    cfg = training_throughput.setting_config(("--policy.use_ema_weights=true", "--policy.actions_per_token=2",
+                                              "--policy.use_aga=false"))
     assert cfg.use_ema_weights is True and cfg.actions_per_token == 2 and cfg.use_aga is False
-    assert cfg.optimizer_lr == 5e-4 and cfg.n_action_steps == 4
+    assert cfg.optimizer_lr == 5e-4 and cfg.n_action_steps == 1
 
 
 def test_latency_overrides_are_read_by_lerobots_parser(tmp_path):
     # "--policy.x=false" must be False, not the truthy string "false".
-    import inference_latency
     from lerobot_policy_msci import MsciConfig
+    from msci_bench.latency import load_checkpoint
     from test_policy import _policy
 
     policy = _policy(crop_is_random=True)
     policy.save_pretrained(tmp_path)
-    loaded = inference_latency.load_checkpoint(tmp_path, ["--policy.crop_is_random=false", "--policy.n_action_steps=2"])
+    loaded = load_checkpoint(tmp_path, ["--policy.crop_is_random=false", "--policy.n_action_steps=2"])
     assert isinstance(loaded.config, MsciConfig)
     assert loaded.config.crop_is_random is False and loaded.config.n_action_steps == 2

@@ -8,7 +8,6 @@ import re
 import signal
 import socket
 import subprocess
-import sys
 from pathlib import Path
 
 import psutil
@@ -16,10 +15,11 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
+from msci_bench.runs import BIN, run_cli
+from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
 from test_policy import _policy, _train_batch
-from test_train_cli import AGA_METRICS, SMALL
+from test_train_cli import AGA_METRICS
 
-BIN = Path(sys.executable).parent
 HERE = Path(__file__).parent
 HANG_TIMEOUT_S = 300  # a run takes 10-40 s on two loaded cores
 
@@ -81,8 +81,9 @@ def test_lerobot_train_with_two_processes(state_image_dataset, tmp_path):
     out = tmp_path / "run"
     log = _accelerate_launch([str(BIN / "lerobot-train"), f"--dataset.repo_id={state_image_dataset.repo_id}",
                      f"--dataset.root={state_image_dataset.root}", "--policy.type=msci", "--policy.push_to_hub=false",
-                     "--policy.device=cpu", "--policy.aga_n_start=4", *SMALL, "--steps=8", "--batch_size=4",
-                     "--save_freq=8", "--log_freq=4", "--num_workers=0", "--wandb.enable=false", f"--output_dir={out}"],
+                     "--policy.device=cpu", "--policy.aga_n_start=4", *SMALL_NETWORK_ARGS, "--steps=8",
+                     "--batch_size=4", "--save_freq=8", "--log_freq=4", "--num_workers=0", "--wandb.enable=false",
+                     f"--output_dir={out}"],
                     tmp_path, env={"HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(tmp_path / "home")})
     assert "Effective batch size: 4 x 2 = 8" in log
     for name in AGA_METRICS:
@@ -108,16 +109,12 @@ def test_bf16_autocast_keeps_aga_finite():
 
 
 def test_lerobot_train_with_amp(state_image_dataset, tmp_path):
-    exe = BIN / "lerobot-train"
-    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(tmp_path / "home"))
-    proc = subprocess.run([str(exe), f"--dataset.repo_id={state_image_dataset.repo_id}",
-                           f"--dataset.root={state_image_dataset.root}", "--policy.type=msci",
-                           "--policy.push_to_hub=false", "--policy.device=cpu", "--policy.use_amp=true",
-                           "--policy.aga_n_start=2", *SMALL, "--steps=6", "--batch_size=4", "--save_freq=6",
-                           "--log_freq=3", "--num_workers=0", "--wandb.enable=false", f"--output_dir={tmp_path / 'run'}"],
-                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
-    log = proc.stdout + proc.stderr
-    assert proc.returncode == 0, log[-5000:]
+    log = run_cli([str(BIN / "lerobot-train"), f"--dataset.repo_id={state_image_dataset.repo_id}",
+                   f"--dataset.root={state_image_dataset.root}", "--policy.type=msci", "--policy.push_to_hub=false",
+                   "--policy.device=cpu", "--policy.use_amp=true", "--policy.aga_n_start=2", *SMALL_NETWORK_ARGS,
+                   "--steps=6", "--batch_size=4", "--save_freq=6", "--log_freq=3", "--num_workers=0",
+                   "--wandb.enable=false", f"--output_dir={tmp_path / 'run'}"],
+                  cwd=tmp_path, env={"HF_LEROBOT_HOME": str(tmp_path / "home")}, timeout=600).output
     assert "'use_amp': True" in log
     for name in ("alpha1", "aga_c", "grad_norm_fm", "grad_norm_mc", "loss_fm", "loss_mc"):
         values = [float(v) for v in re.findall(rf"\b{name}:(-?[0-9.e+-]+|nan|inf)", log)]

@@ -1,14 +1,11 @@
 """Every fault of benchmarks/faults.py, through the path a user takes, works or gets an error that names it."""
 
 import re
-import sys
-from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+import faults
 
-import faults  # noqa: E402
 
 @pytest.fixture(scope="module")
 def work(tmp_path_factory):

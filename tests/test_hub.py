@@ -3,8 +3,6 @@ files back from a folder laid out as a hub snapshot, offline."""
 
 import base64
 import json
-import os
-import subprocess
 import sys
 import textwrap
 from pathlib import Path
@@ -12,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from fake_hub import FakeHub
-from test_train_cli import SMALL
+from msci_bench.runs import run_cli
+from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
 
 REPO_ID = "tester/msci_tiny"
 
@@ -21,15 +20,14 @@ REPO_ID = "tester/msci_tiny"
 def pushed(state_image_dataset, tmp_path_factory):
     work = tmp_path_factory.mktemp("hub")
     capture = work / "capture.json"
-    env = dict(os.environ, HF_HUB_OFFLINE="0", HF_TOKEN="hf_fake_token_for_tests", HF_LEROBOT_HOME=str(work / "home"),
-               HF_HUB_DISABLE_XET="1", WANDB_MODE="disabled")
+    env = {"HF_HUB_OFFLINE": "0", "HF_TOKEN": "hf_fake_token_for_tests", "HF_LEROBOT_HOME": str(work / "home"),
+           "HF_HUB_DISABLE_XET": "1", "WANDB_MODE": "disabled"}
     args = [sys.executable, str(Path(__file__).parent / "fake_hub.py"), "--capture", str(capture),
             f"--dataset.repo_id={state_image_dataset.repo_id}", f"--dataset.root={state_image_dataset.root}",
             "--policy.type=msci", "--policy.push_to_hub=true", f"--policy.repo_id={REPO_ID}", "--policy.device=cpu",
-            *SMALL, "--steps=4", "--batch_size=4", "--save_freq=4", "--log_freq=2", "--num_workers=0",
+            *SMALL_NETWORK_ARGS, "--steps=4", "--batch_size=4", "--save_freq=4", "--log_freq=2", "--num_workers=0",
             "--wandb.enable=false", f"--output_dir={work / 'run'}"]
-    proc = subprocess.run(args, cwd=work, env=env, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-5000:]
+    run_cli(args, cwd=work, env=env, timeout=600)
     captured = json.loads(capture.read_text())
     hub = FakeHub()
     hub.files = captured["files"]
@@ -89,7 +87,6 @@ def test_pull_from_hub_snapshot_loads_the_pushed_policy(pushed, state_image_data
         assert action.shape == (1, 2), action.shape
         print("PULLED", type(policy).__name__, policy.name)
     """)
-    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_HUB_CACHE=str(cache), HF_LEROBOT_HOME=str(work / "home"))
-    proc = subprocess.run([sys.executable, "-c", script], cwd=work, env=env, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-5000:]
-    assert "PULLED MsciPolicy msci" in proc.stdout
+    env = {"HF_HUB_CACHE": str(cache), "HF_LEROBOT_HOME": str(work / "home")}
+    output = run_cli([sys.executable, "-c", script], cwd=work, env=env, timeout=300).output
+    assert "PULLED MsciPolicy msci" in output

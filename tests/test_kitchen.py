@@ -1,7 +1,6 @@
 """The Franka Kitchen env type, its scripted expert, the demo recorder and lerobot-eval on it."""
 
 import json
-import os
 from functools import partial
 
 import gymnasium as gym
@@ -13,8 +12,8 @@ from lerobot_policy_msci.envs import KITCHEN_GYM_ID
 from lerobot_policy_msci.envs.configs import MsciKitchenEnvConfig
 from lerobot_policy_msci.envs.kitchen import MsciKitchenEnv, kitchen_metrics, kitchen_metrics_from_eval_info
 from lerobot_policy_msci.envs.record_demos import KITCHEN_FEATURES, record_kitchen
-from cli import run_cli
-from test_train_cli import SMALL
+from msci_bench.runs import BIN, run_cli
+from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
 
 
 
@@ -119,23 +118,20 @@ def test_recorded_dataset_has_the_env_features(demos):
 
 def test_lerobot_eval_runs_a_trained_msci_on_kitchen(demos, tmp_path):
     root, _ = demos
-    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(tmp_path / "home"), MUJOCO_GL="egl")
-    run = partial(run_cli, cwd=tmp_path, env=env)
+    run = partial(run_cli, cwd=tmp_path, env={"HF_LEROBOT_HOME": str(tmp_path / "home")}, timeout=600)
 
-
-    run("lerobot-train", ["--dataset.repo_id=local/msci_kitchen", f"--dataset.root={root}", "--policy.type=msci",
-                          "--policy.push_to_hub=false", "--policy.device=cpu", *SMALL, "--steps=4", "--batch_size=8",
-                          "--save_freq=4", "--log_freq=2", "--num_workers=0", "--wandb.enable=false",
-                          f"--output_dir={tmp_path / 'train'}"])
+    run([str(BIN / "lerobot-train"), "--dataset.repo_id=local/msci_kitchen", f"--dataset.root={root}",
+         "--policy.type=msci", "--policy.push_to_hub=false", "--policy.device=cpu", *SMALL_NETWORK_ARGS, "--steps=4",
+         "--batch_size=8", "--save_freq=4", "--log_freq=2", "--num_workers=0", "--wandb.enable=false",
+         f"--output_dir={tmp_path / 'train'}"])
     policy = tmp_path / "train" / "checkpoints" / "last" / "pretrained_model"
-    run("lerobot-eval", [f"--policy.path={policy}", "--env.type=msci_kitchen", "--env.episode_length=20",
-                         "--eval.n_episodes=2", "--eval.batch_size=2", "--policy.device=cpu",
-                         f"--output_dir={tmp_path / 'eval'}"])
+    run([str(BIN / "lerobot-eval"), f"--policy.path={policy}", "--env.type=msci_kitchen", "--env.episode_length=20",
+         "--eval.n_episodes=2", "--eval.batch_size=2", "--policy.device=cpu", f"--output_dir={tmp_path / 'eval'}"])
     eval_info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert eval_info["overall"]["n_episodes"] == 2
     assert set(kitchen_metrics_from_eval_info(eval_info)) == {"p1", "p2", "p3", "p4"}
     assert list((tmp_path / "eval" / "videos").rglob("*.mp4"))
-    out = run("msci-kitchen-metrics", [str(tmp_path / "eval" / "eval_info.json")])
+    out = run([str(BIN / "msci-kitchen-metrics"), str(tmp_path / "eval" / "eval_info.json")]).output
     assert "p1=" in out and "p4=" in out
 
 

@@ -6,22 +6,20 @@ from types import SimpleNamespace
 import pytest
 import torch
 
-from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.optim.factory import make_optimizer_and_scheduler
-from lerobot_policy_msci import MsciConfig, MsciPolicy
+from lerobot_policy_msci import MsciConfig
+from msci_bench.tiny_policy import msci_policy
 
 STATE, CAM = "observation.state", "observation.images.cam"
+TACTILE_INPUTS = {STATE: (4,), CAM: (3, 32, 32), "observation.images.tactile": (3, 16, 16)}
 
 
-def _policy(with_image=True, **overrides):
-    inputs = {STATE: PolicyFeature(FeatureType.STATE, (4,))}
-    if with_image:
-        inputs[CAM] = PolicyFeature(FeatureType.VISUAL, (3, 32, 32))
-    kw = dict(device="cpu", input_features=inputs, output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))},
-              hidden_dim=32, num_heads=2, num_encoder_layers=1, obs_token_dim=32, fusion_num_layers=1,
-              fusion_num_heads=2, codebook_size=16, aga_n_start=1)
-    kw.update(overrides)
-    return MsciPolicy(MsciConfig(**kw))
+def _policy(with_image=True, inputs=None, **overrides):
+    """A tiny policy with a small codebook and one PCGrad step before AGA's closed form, on a (4,) state and,
+    ``with_image``, a 32 x 32 camera (or on ``inputs``), acting in 2 dimensions."""
+    if inputs is None:
+        inputs = {STATE: (4,), **({CAM: (3, 32, 32)} if with_image else {})}
+    return msci_policy(inputs, 2, **{"codebook_size": 16, "aga_n_start": 1, **overrides})
 
 
 def _train_batch(policy, batch_size=8):
@@ -173,30 +171,23 @@ def test_ema_targets_follow_the_online_network():
 
 
 def test_tactile_images_get_their_own_resnet():
-    inputs = {STATE: PolicyFeature(FeatureType.STATE, (4,)), CAM: PolicyFeature(FeatureType.VISUAL, (3, 32, 32)),
-              "observation.images.tactile": PolicyFeature(FeatureType.VISUAL, (3, 16, 16))}
-    kw = dict(device="cpu", input_features=inputs, output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))},
-              hidden_dim=32, num_heads=2, num_encoder_layers=1, obs_token_dim=32, fusion_num_layers=1,
-              fusion_num_heads=2)
-    policy = MsciPolicy(MsciConfig(**kw)).eval()
+    policy = msci_policy(TACTILE_INPUTS, 2).eval()
     encoder = policy.model.obs_encoder
     assert sorted(encoder.image_encoders) == ["tactile", "vision"]
     assert encoder.image_modalities == {CAM: "vision", "observation.images.tactile": "tactile"}
     frame = {**_frame(), "observation.images.tactile": torch.rand(1, 3, 16, 16)}
     assert policy.select_action(frame).shape == (1, 2)
     # An explicit list overrides the name rule.
-    explicit = MsciPolicy(MsciConfig(**kw, tactile_feature_keys=[CAM]))
+    explicit = msci_policy(TACTILE_INPUTS, 2, tactile_feature_keys=[CAM])
     assert explicit.model.obs_encoder.image_modalities[CAM] == "tactile"
     with pytest.raises(ValueError, match=r"tactile_feature_keys \['observation.images.gelsight'\] are not image"):
-        MsciPolicy(MsciConfig(**kw, tactile_feature_keys=["observation.images.gelsight"]))
+        msci_policy(TACTILE_INPUTS, 2, tactile_feature_keys=["observation.images.gelsight"])
 
 
 
 @pytest.mark.parametrize("lr_backbone", [None, 2e-5])
 def test_resnet_trunks_get_the_backbone_learning_rate_in_lerobots_optimizer(lr_backbone):
-    inputs = {STATE: PolicyFeature(FeatureType.STATE, (4,)), CAM: PolicyFeature(FeatureType.VISUAL, (3, 32, 32)),
-              "observation.images.tactile": PolicyFeature(FeatureType.VISUAL, (3, 16, 16))}
-    policy = _policy(input_features=inputs, optimizer_lr=3e-4, optimizer_lr_backbone=lr_backbone)
+    policy = _policy(inputs=TACTILE_INPUTS, optimizer_lr=3e-4, optimizer_lr_backbone=lr_backbone)
     cfg = policy.config
     train_cfg = SimpleNamespace(use_policy_training_preset=True, optimizer=cfg.get_optimizer_preset(),
                                 scheduler=cfg.get_scheduler_preset(), steps=100)
@@ -289,10 +280,8 @@ def test_meanflow_objective_trains_the_average_velocity_and_samples_in_one_step(
 
 def test_excluded_observation_features_are_not_inputs_and_are_ignored_at_inference():
     tactile = "observation.images.tactile_left"
-    policy = _policy(excluded_observation_features=[tactile],
-                     input_features={STATE: PolicyFeature(FeatureType.STATE, (4,)),
-                                     CAM: PolicyFeature(FeatureType.VISUAL, (3, 32, 32)),
-                                     tactile: PolicyFeature(FeatureType.VISUAL, (3, 16, 16))}).eval()
+    policy = _policy(inputs={STATE: (4,), CAM: (3, 32, 32), tactile: (3, 16, 16)},
+                     excluded_observation_features=[tactile]).eval()
     assert tactile not in policy.config.input_features and list(policy.model.obs_encoder.image_encoders) == ["vision"]
     frame = {**_frame(), tactile: torch.rand(1, 3, 16, 16)}
     assert policy.select_action(frame).shape == (1, 2)
@@ -308,7 +297,7 @@ def test_temporal_ensembling_averages_every_chunks_prediction_for_a_step():
     policy = _policy(n_action_steps=1, temporal_ensemble_coeff=0.0).eval()
     horizon, calls = policy.config.horizon, []
 
-    def generate(observations, num_steps, noise=None):  # chunk k predicts the constant k for every step
+    def generate(observations, num_steps, noise=None, guidance=None):  # chunk k predicts the constant k for every step
         calls.append(1)
         return torch.full((1, horizon, 2), float(len(calls)))
 

@@ -1,14 +1,9 @@
 """Losses, gradients and actions of a default-config policy match the committed artefact."""
 
-import sys
-from pathlib import Path
-
 import torch
 from safetensors.torch import load_file
 
-sys.path.insert(0, str(Path(__file__).parent / "artifacts"))
-
-from reference_outputs import ARTIFACT, reference_outputs  # noqa: E402
+from reference_outputs import ARTIFACT, reference_outputs
 
 
 def test_outputs_match_the_committed_reference():
@@ -19,4 +14,4 @@ def test_outputs_match_the_committed_reference():
                for key in sorted(expected)
                if not torch.allclose(got[key].to(expected[key].dtype), expected[key], rtol=1e-4, atol=1e-5)]
     assert not changed, ("outputs changed (a default or the computation did; if deliberate, rerun "
-                         "tests/artifacts/reference_outputs.py):\n" + "\n".join(changed))
+                         "PYTHONPATH=benchmarks python tests/artifacts/reference_outputs.py):\n" + "\n".join(changed))

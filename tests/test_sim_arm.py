@@ -2,7 +2,7 @@
 lerobot-record -> lerobot-replay -> lerobot-train -> lerobot-rollout."""
 
 import json
-import os
+from functools import partial
 
 import numpy as np
 import pytest
@@ -11,8 +11,8 @@ from lerobot.robots.utils import make_robot_from_config
 from lerobot.teleoperators.utils import make_teleoperator_from_config
 from lerobot_policy_msci.sim_arm import MsciScriptedLeaderConfig, MsciSimArm, MsciSimArmConfig, MujocoCameraConfig
 from lerobot_policy_msci.sim_arm.scene import JOINT_RANGES, JOINTS
-from cli import run_cli
-from test_train_cli import SMALL
+from msci_bench.runs import BIN, run_cli
+from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
 
 FPS = 10
 CAMERAS = "{front: {type: msci_mujoco, width: 64, height: 48, fps: 10}}"
@@ -85,24 +85,27 @@ def test_bad_actions_and_configs_are_named():
 @pytest.fixture(scope="module")
 def workflow(tmp_path_factory):
     work = tmp_path_factory.mktemp("sim_arm")
-    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(work / "home"), MUJOCO_GL="egl")
     dataset = ["--dataset.repo_id=local/sim_arm_demo", f"--dataset.root={work / 'data'}"]
-    logs = {"record": run_cli("lerobot-record", [*ROBOT, *SAFETY, *TELEOP, *dataset, "--dataset.num_episodes=2",
-                                              "--dataset.episode_time_s=3", "--dataset.reset_time_s=0",
-                                              f"--dataset.fps={FPS}", "--dataset.single_task=reach the cube",
-                                              "--dataset.push_to_hub=false", "--display_data=false",
-                                              "--play_sounds=false"], work, env)}
-    logs["replay"] = run_cli("lerobot-replay", [*ROBOT, f"--robot.action_log_path={work / 'replay.jsonl'}", *dataset,
-                                             "--dataset.episode=1", "--play_sounds=false"], work, env)
-    logs["train"] = run_cli("lerobot-train", [*dataset, "--policy.type=msci", "--policy.push_to_hub=false",
-                                           "--policy.device=cpu", *SMALL, "--steps=6", "--batch_size=4",
-                                           "--save_freq=6", "--log_freq=3", "--num_workers=0", "--wandb.enable=false",
-                                           f"--output_dir={work / 'train'}"], work, env)
+    run = partial(run_cli, cwd=work, env={"HF_LEROBOT_HOME": str(work / "home")}, timeout=600)
+    logs = {"record": run([str(BIN / "lerobot-record"), *ROBOT, *SAFETY, *TELEOP, *dataset, "--dataset.num_episodes=2",
+                           "--dataset.episode_time_s=3", "--dataset.reset_time_s=0", f"--dataset.fps={FPS}",
+                           "--dataset.single_task=reach the cube", "--dataset.push_to_hub=false",
+                           "--display_data=false", "--play_sounds=false"]).output}
+    logs["replay"] = run([str(BIN / "lerobot-replay"), *ROBOT, f"--robot.action_log_path={work / 'replay.jsonl'}",
+                          *dataset, "--dataset.episode=1", "--play_sounds=false"]).output
+    logs["train"] = run([str(BIN / "lerobot-train"), *dataset, "--policy.type=msci", "--policy.push_to_hub=false",
+                         # One observation frame, so that the same policy also runs under Real-Time Chunking.
+                         "--policy.device=cpu", *SMALL_NETWORK_ARGS, "--policy.n_obs_steps=1", "--steps=6", "--batch_size=4", "--save_freq=6",
+                         "--log_freq=3", "--num_workers=0", "--wandb.enable=false",
+                         f"--output_dir={work / 'train'}"]).output
     policy = work / "train" / "checkpoints" / "last" / "pretrained_model"
-    logs["rollout"] = run_cli("lerobot-rollout", ["--strategy.type=base", f"--policy.path={policy}", *ROBOT, *SAFETY,
-                                               f"--robot.action_log_path={work / 'rollout.jsonl'}",
-                                               "--task=reach the cube", "--duration=3", f"--fps={FPS}",
-                                               "--play_sounds=false"], work, env)
+    logs["rollout"] = run([str(BIN / "lerobot-rollout"), "--strategy.type=base", f"--policy.path={policy}", *ROBOT,
+                           *SAFETY, f"--robot.action_log_path={work / 'rollout.jsonl'}", "--task=reach the cube",
+                           "--duration=3", f"--fps={FPS}", "--play_sounds=false"]).output
+    logs["rollout_rtc"] = run([str(BIN / "lerobot-rollout"), "--strategy.type=base", "--inference.type=rtc",
+                               "--inference.rtc.execution_horizon=8", f"--policy.path={policy}", *ROBOT, *SAFETY,
+                               f"--robot.action_log_path={work / 'rollout_rtc.jsonl'}", "--task=reach the cube",
+                               "--duration=3", f"--fps={FPS}", "--play_sounds=false"]).output
     return work, logs
 
 
@@ -136,10 +139,12 @@ def test_train_checkpoint_is_an_msci_policy(workflow):
     assert set(config["input_features"]) == {"observation.state", "observation.images.front"}
 
 
-def test_rollout_drives_the_arm_with_the_policy(workflow):
+@pytest.mark.parametrize("engine", ["rollout", "rollout_rtc"])
+def test_rollout_drives_the_arm_with_the_policy(workflow, engine):
     work, logs = workflow
-    assert "Rollout finished" in logs["rollout"]
-    actions = [json.loads(line) for line in open(work / "rollout.jsonl")]
+    assert "Rollout finished" in logs[engine]
+    assert "RTC inference error" not in logs[engine]
+    actions = [json.loads(line) for line in open(work / f"{engine}.jsonl")]
     # About 3 s at 10 fps of policy actions (then LeRobot returns the arm to its start pose).
     assert len(actions) >= 20
     for action in actions:

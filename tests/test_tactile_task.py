@@ -182,13 +182,11 @@ def test_recorded_dataset_has_the_env_type_features(demos):
 def test_msci_routes_the_env_tactile_images_to_its_tactile_resnet(env):
     """An msci built from the env type's features (as lerobot-eval builds one) takes a preprocessed env
     observation and returns an action."""
-    from lerobot_policy_msci import MsciConfig, MsciPolicy
+    from msci_bench.tiny_policy import msci_policy
 
     features = env_to_policy_features(MsciTactilePlaceEnvConfig())
-    policy = MsciPolicy(MsciConfig(
-        device="cpu", input_features={k: ft for k, ft in features.items() if k != "action"},
-        output_features={"action": features["action"]}, hidden_dim=32, num_heads=2, num_encoder_layers=1,
-        obs_token_dim=32, fusion_num_layers=1, fusion_num_heads=2)).eval()
+    policy = msci_policy({k: ft for k, ft in features.items() if k != "action"},
+                         features["action"].shape[0]).eval()
     assert policy.model.obs_encoder.image_modalities == {"observation.images.front": "vision",
                                                          "observation.images.tactile_left": "tactile",
                                                          "observation.images.tactile_right": "tactile"}

@@ -1,28 +1,21 @@
 """The real `lerobot-train` CLI trains msci, checkpoints it and resumes it."""
 
-import os
 import re
 import shutil
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 from safetensors.torch import load_file
 
-LERBOT_TRAIN = str(Path(sys.executable).parent / "lerobot-train")
-# A small network so that the CLI runs take seconds on a CPU.
-SMALL = ["--policy.hidden_dim=64", "--policy.num_heads=4", "--policy.num_encoder_layers=1",
-         "--policy.obs_token_dim=64", "--policy.fusion_num_layers=1", "--policy.codebook_size=64"]
+from msci_bench.runs import BIN, run_cli
+from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
+
 AGA_METRICS = ["loss_fm", "loss_mc", "alpha1", "alpha2", "aga_c", "grad_cos", "grad_norm_fm", "grad_norm_mc"]
 
 
 def _run(args, cwd, home):
-    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(home), WANDB_MODE="disabled")
-    proc = subprocess.run([LERBOT_TRAIN, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
-    log = proc.stdout + proc.stderr
-    assert proc.returncode == 0, log[-5000:]
-    return log
+    """lerobot-train's output; fails the test with its tail unless it exits 0."""
+    return run_cli([str(BIN / "lerobot-train"), *args], cwd=cwd, timeout=600,
+                   env={"HF_LEROBOT_HOME": str(home), "WANDB_MODE": "disabled"}).output
 
 
 def _last_metric(log, name):
@@ -37,7 +30,7 @@ def trained_run(state_image_dataset, tmp_path_factory):
     home = out.parent / "home"
     args = [f"--dataset.repo_id={state_image_dataset.repo_id}", f"--dataset.root={state_image_dataset.root}",
             "--policy.type=msci", "--policy.push_to_hub=false", "--policy.device=cpu", "--policy.aga_n_start=8",
-            *SMALL, "--steps=24", "--batch_size=4", "--save_freq=12", "--log_freq=4", "--num_workers=0",
+            *SMALL_NETWORK_ARGS, "--steps=24", "--batch_size=4", "--save_freq=12", "--log_freq=4", "--num_workers=0",
             "--wandb.enable=false", f"--output_dir={out}"]
     log = _run(args, out.parent, home)
     # Batch 4 divides the 92 usable frames (4 episodes x (30 - drop_n_last_frames 7)), so every batch is

@@ -14,6 +14,7 @@ from lerobot.configs import PreTrainedConfig
 from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 from lerobot.policies.factory import get_policy_class, make_policy, make_policy_config, make_pre_post_processors
 from lerobot_policy_msci import MsciConfig, MsciPolicy, make_msci_pre_post_processors
+from msci_bench.tiny_policy import msci_config
 
 ROOT = Path(__file__).parents[1]
 NAME = "msci"
@@ -67,8 +68,7 @@ def test_lerobot_train_lists_msci_as_a_policy_type():
 
 def test_save_pretrained_then_make_policy_gives_the_same_actions(state_image_dataset, tmp_path):
     meta = LeRobotDatasetMetadata(state_image_dataset.repo_id, root=state_image_dataset.root)
-    cfg = MsciConfig(device="cpu", hidden_dim=64, num_heads=4, num_encoder_layers=1, obs_token_dim=64,
-                     fusion_num_layers=1, codebook_size=32)
+    cfg = msci_config(codebook_size=32)  # not the default size: it must travel with the checkpoint
     policy = make_policy(cfg, ds_meta=meta)
     # Non-zero output weights so that actions depend on the weights (the output layer starts at zero).
     torch.manual_seed(0)
@@ -99,7 +99,7 @@ def test_save_pretrained_then_make_policy_gives_the_same_actions(state_image_dat
 
 def test_processors_normalize_actions_to_unit_range(state_image_dataset):
     meta = LeRobotDatasetMetadata(state_image_dataset.repo_id, root=state_image_dataset.root)
-    cfg = MsciConfig(device="cpu", hidden_dim=64, num_heads=4, num_encoder_layers=1, obs_token_dim=64)
+    cfg = msci_config()
     make_policy(cfg, ds_meta=meta)
     pre, post = make_pre_post_processors(cfg, dataset_stats=meta.stats)
     stats = meta.stats["action"]

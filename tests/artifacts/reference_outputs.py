@@ -1,6 +1,8 @@
 """Reference outputs of a default-config msci policy: losses, gradients and actions, pinned as an artefact.
 
-    python tests/artifacts/reference_outputs.py     # rewrite reference_outputs.safetensors after a deliberate change
+    PYTHONPATH=benchmarks python tests/artifacts/reference_outputs.py   # after a deliberate change
+
+rewrites reference_outputs.safetensors (benchmarks/ on the path: the policy comes from msci_bench's builder).
 
 tests/test_reference_outputs.py recomputes them and compares, so that a changed default (a loss weight, the
 consistency share, the optimizer's betas, the codebook) or a changed computation fails a test instead of
@@ -21,14 +23,11 @@ TRAINING_STEPS = 2
 
 def reference_outputs() -> dict[str, torch.Tensor]:
     """Everything but the features is MsciConfig's default; all randomness is seeded."""
-    from lerobot.configs import FeatureType, PolicyFeature
-    from lerobot_policy_msci import MsciConfig, MsciPolicy
+    from msci_bench.tiny_policy import DEFAULT_NETWORK, msci_policy
 
     torch.manual_seed(0)
-    config = MsciConfig(device="cpu", input_features={STATE: PolicyFeature(FeatureType.STATE, (4,)),
-                                                      CAM: PolicyFeature(FeatureType.VISUAL, (3, 32, 32))},
-                        output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))})
-    policy = MsciPolicy(config).train()
+    policy = msci_policy({STATE: (4,), CAM: (3, 32, 32)}, 2, DEFAULT_NETWORK).train()
+    config = policy.config
     optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
     batch = {STATE: torch.randn(8, config.n_obs_steps, 4), CAM: torch.rand(8, config.n_obs_steps, 3, 32, 32),
              "action": torch.rand(8, config.horizon, 2) * 2 - 1}

@@ -1,10 +1,9 @@
-"""Writing benchmark results: a markdown file with the machine, command, budget and date, the raw
-numbers as JSON beside it, and PNG plots."""
+"""Writing benchmark results: a markdown file with the machine, command, budget and date, the raw numbers as JSON
+beside it, and PNG plots."""
 
 from __future__ import annotations
 
 import json
-import math
 import platform
 from collections.abc import Mapping, Sequence
 from datetime import datetime, timezone
@@ -34,19 +33,6 @@ def write_results(out: Path, lines: list[str], raw: dict) -> None:
     out.write_text("\n".join(lines) + "\n")
     out.with_suffix(".json").write_text(json.dumps(raw, indent=1))
     print("\n".join(lines))
-
-
-def one_sided_fisher_p(successes_a: int, episodes_a: int, successes_b: int, episodes_b: int) -> float:
-    """Fisher's exact test, one-sided: if a and b had the same success rate, the chance that a would get
-    ``successes_a`` or more of the two's pooled successes (the hypergeometric upper tail). Small p: a's rate
-    is higher than b's beyond what episode-to-episode luck explains."""
-    for name, successes, episodes in (("a", successes_a, episodes_a), ("b", successes_b, episodes_b)):
-        if not 0 <= successes <= episodes:
-            raise ValueError(f"successes_{name} must be in [0, episodes_{name}={episodes}], got {successes}")
-    pooled = successes_a + successes_b
-    tail = range(successes_a, min(episodes_a, pooled) + 1)
-    return sum(math.comb(episodes_a, k) * math.comb(episodes_b, pooled - k) for k in tail) / math.comb(
-        episodes_a + episodes_b, pooled)
 
 
 def _pyplot():
