@@ -30,6 +30,7 @@ $(VENV)/.installed-%: pyproject.toml
 env: $(VENV)/.installed-$(EXTRAS)
 
 test: env
+	$(PY) -m ruff check .
 	HF_HUB_OFFLINE=1 $(PY) -m pytest -q
 
 demo: $(VENV)/.installed-sim

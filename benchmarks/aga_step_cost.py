@@ -19,12 +19,12 @@ import time
 from pathlib import Path
 
 import torch
-from tqdm import tqdm
-
-from lerobot_policy_msci import MsciPolicy
 from msci_bench.results import bar_chart, header_lines, write_results
 from msci_bench.stats import percentile
 from msci_bench.tiny_policy import DEFAULT_NETWORK, TINY_NETWORK, msci_policy
+from tqdm import tqdm
+
+from lerobot_policy_msci import MsciPolicy
 
 RESULTS = Path(__file__).parent / "results"
 TARGET_RATIO = 2.5
@@ -45,10 +45,14 @@ def make_policy(network: dict, image: bool, overrides: dict) -> MsciPolicy:
 
 def make_batch(policy: MsciPolicy, batch_size: int, generator: torch.Generator) -> dict:
     cfg = policy.config
-    batch = {"observation.state": torch.randn(batch_size, cfg.n_obs_steps, 9, generator=generator),
-             "action": torch.randn(batch_size, cfg.horizon, 9, generator=generator)}
+    batch = {
+        "observation.state": torch.randn(batch_size, cfg.n_obs_steps, 9, generator=generator),
+        "action": torch.randn(batch_size, cfg.horizon, 9, generator=generator),
+    }
     if "observation.images.cam" in cfg.input_features:
-        batch["observation.images.cam"] = torch.rand(batch_size, cfg.n_obs_steps, 3, 96, 96, generator=generator)
+        batch["observation.images.cam"] = torch.rand(
+            batch_size, cfg.n_obs_steps, 3, 96, 96, generator=generator
+        )
     return batch
 
 
@@ -70,13 +74,17 @@ def time_steps(policy: MsciPolicy, batch_size: int, warmup: int, steps: int) -> 
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--smoke", action="store_true", help="a tiny run that finishes in seconds")
     parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--image", action="store_true", help="add a 96x96 camera (ResNet-18 encoder)")
-    parser.add_argument("--out", type=Path, default=None, help="results file (markdown); JSON and PNG beside it")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="results file (markdown); JSON and PNG beside it"
+    )
     args = parser.parse_args(argv)
 
     network = DEFAULT_NETWORK
@@ -103,10 +111,15 @@ def main(argv: list[str] | None = None) -> int:
     verdict = "met" if worst_aga <= TARGET_RATIO else "MISSED"
 
     command = "python benchmarks/aga_step_cost.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    lines = header_lines("AGA training-step cost", args.smoke, command, [
-        f"budget: {args.warmup} warm-up + {args.steps} timed steps per method, batch {args.batch_size}, "
-        f"{'state + 96x96 camera' if args.image else 'state only'}, consistency k = 4, {n_params:,} parameters",
-    ]) + [
+    lines = header_lines(
+        "AGA training-step cost",
+        args.smoke,
+        command,
+        [
+            f"budget: {args.warmup} warm-up + {args.steps} timed steps per method, batch {args.batch_size}, "
+            f"{'state + 96x96 camera' if args.image else 'state only'}, consistency k = 4, {n_params:,} parameters",
+        ],
+    ) + [
         "| method | median step (ms) | p95 step (ms) | x sum of losses |",
         "|---|---|---|---|",
         *[f"| {m} | {med:.1f} | {p95:.1f} | {ratio:.2f} |" for m, med, p95, ratio in rows],
@@ -117,8 +130,13 @@ def main(argv: list[str] | None = None) -> int:
         "the two per-loss gradient passes. Raw step times are in the JSON file beside this one.",
     ]
     write_results(out, lines, {"command": command, "raw_step_seconds": raw})
-    bar_chart({m: med for m, med, _, _ in rows}, None, "median training step (ms)",
-              f"msci training step, batch {args.batch_size}, CPU", out.with_suffix(".png"))
+    bar_chart(
+        {m: med for m, med, _, _ in rows},
+        None,
+        "median training step (ms)",
+        f"msci training step, batch {args.batch_size}, CPU",
+        out.with_suffix(".png"),
+    )
     return 0
 
 

@@ -18,11 +18,10 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from tqdm import tqdm
-
 import learning_curve
 from msci_bench.results import bar_chart, header_lines, write_results
 from msci_bench.stats import one_sided_fisher_p
+from tqdm import tqdm
 
 OUT = Path(__file__).parent / "results" / "inference_settings" / "kitchen_one_subtask.md"
 SETTINGS = {
@@ -30,19 +29,25 @@ SETTINGS = {
     "chunk8": (("--policy.n_action_steps=8",), "8 actions of each chunk"),
     "chunk2": (("--policy.n_action_steps=2",), "2 actions of each chunk"),
     "chunk1": (("--policy.n_action_steps=1",), "a new chunk every step, its first action"),
-    "ensemble": (("--policy.n_action_steps=1", "--policy.temporal_ensemble_coeff=0.01"),
-                 "a new chunk every step, ACT's temporal ensembling (coefficient 0.01)"),
+    "ensemble": (
+        ("--policy.n_action_steps=1", "--policy.temporal_ensemble_coeff=0.01"),
+        "a new chunk every step, ACT's temporal ensembling (coefficient 0.01)",
+    ),
 }
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--variant", default="demo", choices=sorted(learning_curve.VARIANTS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--step", type=int, default=2800, help="the checkpoint (training step) to score")
     parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
     parser.add_argument("--eval-episodes", type=int, default=50)
-    parser.add_argument("--eval-seed", type=int, default=200_000, help="evaluation seed base; + the training seed")
+    parser.add_argument(
+        "--eval-seed", type=int, default=200_000, help="evaluation seed base; + the training seed"
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch threads of each evaluation")
     parser.add_argument("--eval-jobs", type=int, default=2, help="evaluations run at once")
     parser.add_argument("--work-dir", type=Path, default=Path("outputs/learning_curve"))
@@ -50,17 +55,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--smoke", action="store_true")
     args = parser.parse_args(argv)
     if args.smoke:
-        learning_curve.main(["--smoke", "--train-only", "--variants", args.variant, "--seeds", *map(str, args.seeds),
-                             "--work-dir", str(args.work_dir)])
+        learning_curve.main(
+            [
+                "--smoke",
+                "--train-only",
+                "--variants",
+                args.variant,
+                "--seeds",
+                *map(str, args.seeds),
+                "--work-dir",
+                str(args.work_dir),
+            ]
+        )
         budget, args.step = learning_curve.SMOKE, learning_curve.SMOKE.steps
     else:
-        budget = learning_curve.Budget(args.step, args.step, 64, 80, args.eval_episodes, min(10, args.eval_episodes), 1)
+        budget = learning_curve.Budget(
+            args.step, args.step, 64, 80, args.eval_episodes, min(10, args.eval_episodes), 1
+        )
 
     jobs = []
     for seed in args.seeds:
-        checkpoint = args.work_dir / "train" / args.variant / f"seed{seed}" / "checkpoints" / f"{args.step:06d}"
+        checkpoint = (
+            args.work_dir / "train" / args.variant / f"seed{seed}" / "checkpoints" / f"{args.step:06d}"
+        )
         if not learning_curve.is_complete_checkpoint(checkpoint):
-            raise SystemExit(f"{checkpoint} is not a complete checkpoint: train it with benchmarks/learning_curve.py")
+            raise SystemExit(
+                f"{checkpoint} is not a complete checkpoint: train it with benchmarks/learning_curve.py"
+            )
         for setting in args.settings:
             label = args.variant if setting == "as_trained" else f"{args.variant}_{setting}"
             out_dir = args.work_dir / "eval" / label / f"seed{seed}" / f"{args.step:06d}"
@@ -68,8 +89,9 @@ def main(argv: list[str] | None = None) -> int:
 
     def evaluate_job(job):
         setting, seed, policy, out_dir = job
-        return learning_curve.evaluate(policy, out_dir, args.eval_seed + seed, budget, args.threads,
-                                       SETTINGS[setting][0])
+        return learning_curve.evaluate(
+            policy, out_dir, args.eval_seed + seed, budget, args.threads, SETTINGS[setting][0]
+        )
 
     with ThreadPoolExecutor(args.eval_jobs) as pool:
         results = list(tqdm(pool.map(evaluate_job, jobs), total=len(jobs), desc="lerobot-eval"))
@@ -78,17 +100,23 @@ def main(argv: list[str] | None = None) -> int:
         by_setting.setdefault(setting, {})[seed] = result
 
     command = "python benchmarks/inference_settings.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    lines = header_lines("Inference settings: one-subtask Kitchen, p1 at 1 NFE, same checkpoints", args.smoke,
-                         command, [
-        f"checkpoints: `{args.variant}` of benchmarks/learning_curve.py ("
-        f"`{' '.join(learning_curve.VARIANTS[args.variant].train_args) or 'make demo settings'}`), step {args.step}, "
-        f"training seeds {args.seeds}",
-        f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per checkpoint and setting, "
-        f"lerobot-eval --seed {args.eval_seed} + training seed (never used to choose settings)",
-    ])
+    lines = header_lines(
+        "Inference settings: one-subtask Kitchen, p1 at 1 NFE, same checkpoints",
+        args.smoke,
+        command,
+        [
+            f"checkpoints: `{args.variant}` of benchmarks/learning_curve.py ("
+            f"`{' '.join(learning_curve.VARIANTS[args.variant].train_args) or 'make demo settings'}`), step {args.step}, "
+            f"training seeds {args.seeds}",
+            f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per checkpoint and setting, "
+            f"lerobot-eval --seed {args.eval_seed} + training seed (never used to choose settings)",
+        ],
+    )
     base = by_setting.get("as_trained")
-    lines += ["| setting | lerobot-eval arguments | p1 per seed | p1 mean | successes | one-sided p vs as_trained |",
-              "|---|---|---|---|---|---|"]
+    lines += [
+        "| setting | lerobot-eval arguments | p1 per seed | p1 mean | successes | one-sided p vs as_trained |",
+        "|---|---|---|---|---|---|",
+    ]
     means, errors, raw = {}, {}, {}
     for setting, per_seed in by_setting.items():
         p1 = [per_seed[seed]["p1"] for seed in args.seeds]
@@ -99,23 +127,39 @@ def main(argv: list[str] | None = None) -> int:
             base_successes = sum(base[seed]["successes"] for seed in args.seeds)
             base_episodes = sum(base[seed]["episodes"] for seed in args.seeds)
             better = successes >= base_successes * episodes / base_episodes
-            p = (one_sided_fisher_p(successes, episodes, base_successes, base_episodes) if better
-                 else one_sided_fisher_p(base_successes, base_episodes, successes, episodes))
+            p = (
+                one_sided_fisher_p(successes, episodes, base_successes, base_episodes)
+                if better
+                else one_sided_fisher_p(base_successes, base_episodes, successes, episodes)
+            )
             p_value = f"{p:.3f} ({'higher' if better else 'lower'})"
         args_text = " ".join(SETTINGS[setting][0]) or "(none)"
-        lines.append(f"| {setting} | `{args_text}` | {' / '.join(f'{v:.2f}' for v in p1)} | "
-                     f"{statistics.fmean(p1):.2f} | {successes}/{episodes} | {p_value} |")
+        lines.append(
+            f"| {setting} | `{args_text}` | {' / '.join(f'{v:.2f}' for v in p1)} | "
+            f"{statistics.fmean(p1):.2f} | {successes}/{episodes} | {p_value} |"
+        )
         std = statistics.pstdev(p1) if len(p1) > 1 else 0.0
         means[setting], errors[setting] = statistics.fmean(p1), (std, std)
-        raw[setting] = {"args": list(SETTINGS[setting][0]), "description": SETTINGS[setting][1],
-                        "per_seed": {str(seed): per_seed[seed] for seed in args.seeds}}
+        raw[setting] = {
+            "args": list(SETTINGS[setting][0]),
+            "description": SETTINGS[setting][1],
+            "per_seed": {str(seed): per_seed[seed] for seed in args.seeds},
+        }
     lines += ["", *[f"- {name}: {SETTINGS[name][1]}" for name in by_setting]]
     png = args.out.with_suffix(".png")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    bar_chart(means, errors, "p1 at 1 NFE (mean over seeds, ± std)", "One-subtask Kitchen: inference settings",
-              png, ylim=(0, 1))
+    bar_chart(
+        means,
+        errors,
+        "p1 at 1 NFE (mean over seeds, ± std)",
+        "One-subtask Kitchen: inference settings",
+        png,
+        ylim=(0, 1),
+    )
     lines += ["", f"Plot: `{png.name}`."]
-    write_results(args.out, lines, {"variant": args.variant, "step": args.step, "seeds": args.seeds, "settings": raw})
+    write_results(
+        args.out, lines, {"variant": args.variant, "step": args.step, "seeds": args.seeds, "settings": raw}
+    )
     return 0
 
 

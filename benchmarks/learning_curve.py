@@ -28,21 +28,28 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from msci_bench.results import header_lines, line_chart, write_results
+from msci_bench.runs import BIN, run_logged
+from msci_bench.tasks import KITCHEN_ENV_ARGS, task_metrics
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
-from msci_bench.results import header_lines, line_chart, write_results
-from msci_bench.runs import BIN, run_logged
-from msci_bench.tasks import KITCHEN_ENV_ARGS, task_metrics
-
 RESULTS = Path(__file__).parent / "results"
 TASK = "kitchen_one_subtask"
 # `make demo`'s lerobot-train settings (examples/demo.sh), the base of every variant.
-DEMO_TRAIN_ARGS = ("--policy.type=msci", "--policy.hidden_dim=128", "--policy.num_heads=4",
-                   "--policy.obs_token_dim=128", "--policy.fusion_num_layers=1", "--policy.use_aga=false",
-                   "--policy.consistency_loss_reduction=mean", "--policy.optimizer_lr=5e-4",
-                   "--policy.scheduler_warmup_steps=200", "--policy.n_action_steps=1")
+DEMO_TRAIN_ARGS = (
+    "--policy.type=msci",
+    "--policy.hidden_dim=128",
+    "--policy.num_heads=4",
+    "--policy.obs_token_dim=128",
+    "--policy.fusion_num_layers=1",
+    "--policy.use_aga=false",
+    "--policy.consistency_loss_reduction=mean",
+    "--policy.optimizer_lr=5e-4",
+    "--policy.scheduler_warmup_steps=200",
+    "--policy.n_action_steps=1",
+)
 
 
 @dataclass(frozen=True)
@@ -81,14 +88,26 @@ class Budget:
     episode_length: int = 200
 
 
-SMOKE = Budget(steps=4, save_every=2, batch_size=4, demo_episodes=2, eval_episodes=1, eval_batch_size=1,
-               num_workers=0, extra_train_args=("--policy.horizon=8", "--policy.n_action_steps=4",
-                                                "--policy.drop_n_last_frames=3"), episode_length=20)
+SMOKE = Budget(
+    steps=4,
+    save_every=2,
+    batch_size=4,
+    demo_episodes=2,
+    eval_episodes=1,
+    eval_batch_size=1,
+    num_workers=0,
+    extra_train_args=("--policy.horizon=8", "--policy.n_action_steps=4", "--policy.drop_n_last_frames=3"),
+    episode_length=20,
+)
 
 # What a complete lerobot-train checkpoint holds; a directory missing any of these was cut off while written.
-CHECKPOINT_FILES = ("pretrained_model/config.json", "pretrained_model/model.safetensors",
-                    "pretrained_model/train_config.json", "training_state/training_step.json",
-                    "training_state/optimizer_state.safetensors")
+CHECKPOINT_FILES = (
+    "pretrained_model/config.json",
+    "pretrained_model/model.safetensors",
+    "pretrained_model/train_config.json",
+    "training_state/training_step.json",
+    "training_state/optimizer_state.safetensors",
+)
 
 
 def is_complete_checkpoint(path: Path) -> bool:
@@ -97,7 +116,7 @@ def is_complete_checkpoint(path: Path) -> bool:
         return False
     try:
         with safe_open(str(path / "pretrained_model" / "model.safetensors"), "pt") as weights:
-            for key in weights.keys():
+            for key in weights.keys():  # noqa: SIM118 - safe_open has keys(), not iteration
                 weights.get_slice(key)
         json.loads((path / "training_state" / "training_step.json").read_text())
     except Exception:  # noqa: BLE001 - any read error means the checkpoint is not usable
@@ -116,7 +135,7 @@ def checkpoints(run_dir: Path) -> dict[int, Path]:
 def drop_partial_checkpoints(run_dir: Path) -> int | None:
     """Delete the checkpoints that are not complete and point `last` at the newest complete one; returns its step."""
     found = checkpoints(run_dir)
-    for step, path in found.items():
+    for path in found.values():
         if not is_complete_checkpoint(path):
             shutil.rmtree(path)
     complete = sorted(step for step, path in found.items() if path.exists())
@@ -130,23 +149,42 @@ def drop_partial_checkpoints(run_dir: Path) -> int | None:
 
 
 def train_command(variant: Variant, seed: int, demos: Path, run_dir: Path, budget: Budget) -> list[str]:
-    return [str(BIN / "lerobot-train"), f"--dataset.repo_id=local/{TASK}_curve", f"--dataset.root={demos}",
-            *DEMO_TRAIN_ARGS, *variant.train_args, f"--policy.consistency_schedule_steps={budget.steps}",
-            "--policy.push_to_hub=false", "--policy.device=cpu", f"--steps={budget.steps}",
-            f"--batch_size={budget.batch_size}", f"--save_freq={budget.save_every}", "--log_freq=100",
-            f"--num_workers={budget.num_workers}", "--wandb.enable=false", f"--seed={seed}",
-            f"--output_dir={run_dir}", *budget.extra_train_args]
+    return [
+        str(BIN / "lerobot-train"),
+        f"--dataset.repo_id=local/{TASK}_curve",
+        f"--dataset.root={demos}",
+        *DEMO_TRAIN_ARGS,
+        *variant.train_args,
+        f"--policy.consistency_schedule_steps={budget.steps}",
+        "--policy.push_to_hub=false",
+        "--policy.device=cpu",
+        f"--steps={budget.steps}",
+        f"--batch_size={budget.batch_size}",
+        f"--save_freq={budget.save_every}",
+        "--log_freq=100",
+        f"--num_workers={budget.num_workers}",
+        "--wandb.enable=false",
+        f"--seed={seed}",
+        f"--output_dir={run_dir}",
+        *budget.extra_train_args,
+    ]
 
 
-def train(name: str, variant: Variant, seed: int, demos: Path, work: Path, budget: Budget, threads: int) -> dict:
+def train(
+    name: str, variant: Variant, seed: int, demos: Path, work: Path, budget: Budget, threads: int
+) -> dict:
     """Train (or resume, or reuse) one run; returns {step: training seconds until that checkpoint}."""
     run_dir = work / "train" / name / f"seed{seed}"
     timing_file = run_dir.parent / f"seed{seed}.timing.json"
     cmd = train_command(variant, seed, demos, run_dir, budget)
-    timing = json.loads(timing_file.read_text()) if timing_file.is_file() else {"command": cmd, "segments": []}
+    timing = (
+        json.loads(timing_file.read_text()) if timing_file.is_file() else {"command": cmd, "segments": []}
+    )
     if timing["command"][1:] != cmd[1:]:  # the same arguments; the executable's path may differ
-        raise SystemExit(f"{run_dir} was trained by another command than this invocation's; use another "
-                         f"--work-dir or delete it.\n  run: {' '.join(timing['command'])}\n  now: {' '.join(cmd)}")
+        raise SystemExit(
+            f"{run_dir} was trained by another command than this invocation's; use another "
+            f"--work-dir or delete it.\n  run: {' '.join(timing['command'])}\n  now: {' '.join(cmd)}"
+        )
     resume_step = drop_partial_checkpoints(run_dir)
     if resume_step != budget.steps:
         if resume_step is None:
@@ -163,11 +201,21 @@ def train(name: str, variant: Variant, seed: int, demos: Path, work: Path, budge
             run_logged(run_cmd, log, threads)
         finally:
             # Checkpoints written before a failure or an interruption keep their times.
-            written = {step: path / "pretrained_model" / "model.safetensors"
-                       for step, path in checkpoints(run_dir).items()
-                       if (resume_step is None or step > resume_step) and is_complete_checkpoint(path)}
-            timing["segments"].append({"start": start, "offset_s": offset, "checkpoints": {
-                str(step): offset + weights.stat().st_mtime - start for step, weights in written.items()}})
+            written = {
+                step: path / "pretrained_model" / "model.safetensors"
+                for step, path in checkpoints(run_dir).items()
+                if (resume_step is None or step > resume_step) and is_complete_checkpoint(path)
+            }
+            timing["segments"].append(
+                {
+                    "start": start,
+                    "offset_s": offset,
+                    "checkpoints": {
+                        str(step): offset + weights.stat().st_mtime - start
+                        for step, weights in written.items()
+                    },
+                }
+            )
             timing_file.write_text(json.dumps(timing, indent=1))
     return checkpoint_seconds(timing)
 
@@ -193,14 +241,29 @@ def online_weights(checkpoint: Path) -> Path:
     return target
 
 
-def evaluate(policy_dir: Path, out_dir: Path, eval_seed: int, budget: Budget, threads: int,
-             policy_args: tuple[str, ...] = ()) -> dict:
+def evaluate(
+    policy_dir: Path,
+    out_dir: Path,
+    eval_seed: int,
+    budget: Budget,
+    threads: int,
+    policy_args: tuple[str, ...] = (),
+) -> dict:
     """lerobot-eval of one checkpoint (``policy_args``: inference overrides such as --policy.n_action_steps=8),
     or its cached result when it was run with the same arguments."""
-    cmd = [str(BIN / "lerobot-eval"), f"--policy.path={policy_dir}", *KITCHEN_ENV_ARGS, "--env.num_subtasks=1",
-           f"--env.episode_length={budget.episode_length}", f"--eval.n_episodes={budget.eval_episodes}",
-           f"--eval.batch_size={budget.eval_batch_size}", "--policy.device=cpu", *policy_args, f"--seed={eval_seed}",
-           f"--output_dir={out_dir}"]
+    cmd = [
+        str(BIN / "lerobot-eval"),
+        f"--policy.path={policy_dir}",
+        *KITCHEN_ENV_ARGS,
+        "--env.num_subtasks=1",
+        f"--env.episode_length={budget.episode_length}",
+        f"--eval.n_episodes={budget.eval_episodes}",
+        f"--eval.batch_size={budget.eval_batch_size}",
+        "--policy.device=cpu",
+        *policy_args,
+        f"--seed={eval_seed}",
+        f"--output_dir={out_dir}",
+    ]
     done = out_dir / "eval_result.json"
     if done.is_file() and json.loads(done.read_text())["command"][1:] == cmd[1:]:
         return json.loads(done.read_text())
@@ -209,8 +272,13 @@ def evaluate(policy_dir: Path, out_dir: Path, eval_seed: int, budget: Budget, th
     seconds, _ = run_logged(cmd, out_dir.parent / f"{out_dir.name}.eval.log", threads)
     eval_info = json.loads((out_dir / "eval_info.json").read_text())
     successes = [bool(s) for entry in eval_info["per_task"] for s in entry["metrics"]["successes"]]
-    result = {"eval_s": seconds, "episodes": len(successes), "successes": sum(successes),
-              **task_metrics(TASK, eval_info), "command": cmd}
+    result = {
+        "eval_s": seconds,
+        "episodes": len(successes),
+        "successes": sum(successes),
+        **task_metrics(TASK, eval_info),
+        "command": cmd,
+    }
     done.write_text(json.dumps(result, indent=1))
     return result
 
@@ -220,9 +288,23 @@ def record_demos(work: Path, budget: Budget) -> Path:
     work.mkdir(parents=True, exist_ok=True)
     if not (root / "meta" / "info.json").is_file():
         shutil.rmtree(root, ignore_errors=True)
-        run_logged([str(BIN / "msci-record-demos"), "--task", "kitchen", "--num-subtasks", "1", "--episodes",
-                    str(budget.demo_episodes), "--root", str(root), "--repo-id", f"local/{TASK}_curve"],
-                   work / "record.log", threads=1)
+        run_logged(
+            [
+                str(BIN / "msci-record-demos"),
+                "--task",
+                "kitchen",
+                "--num-subtasks",
+                "1",
+                "--episodes",
+                str(budget.demo_episodes),
+                "--root",
+                str(root),
+                "--repo-id",
+                f"local/{TASK}_curve",
+            ],
+            work / "record.log",
+            threads=1,
+        )
     return root
 
 
@@ -232,42 +314,91 @@ def time_to(points: list[tuple[float, float]], threshold: float) -> float | None
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--variants", nargs="+", default=["demo", "fast_ema"], choices=sorted(VARIANTS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
-    parser.add_argument("--steps", nargs="+", type=int, default=[8000],
-                        help="training steps: one number for every variant, or one per variant")
-    parser.add_argument("--save-every", nargs="+", type=int, default=[1000],
-                        help="checkpoint interval: one for every variant, or one per variant")
+    parser.add_argument(
+        "--steps",
+        nargs="+",
+        type=int,
+        default=[8000],
+        help="training steps: one number for every variant, or one per variant",
+    )
+    parser.add_argument(
+        "--save-every",
+        nargs="+",
+        type=int,
+        default=[1000],
+        help="checkpoint interval: one for every variant, or one per variant",
+    )
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--demo-episodes", type=int, default=80)
     parser.add_argument("--eval-episodes", type=int, default=50)
-    parser.add_argument("--eval-seed", type=int, default=200_000, help="evaluation seed base; + the training seed")
-    parser.add_argument("--online-at", nargs="*", type=int, default=None,
-                        help="steps at which average-weight variants are also scored with the online weights "
-                             "(default: the last three checkpoints)")
+    parser.add_argument(
+        "--eval-seed", type=int, default=200_000, help="evaluation seed base; + the training seed"
+    )
+    parser.add_argument(
+        "--online-at",
+        nargs="*",
+        type=int,
+        default=None,
+        help="steps at which average-weight variants are also scored with the online weights "
+        "(default: the last three checkpoints)",
+    )
     parser.add_argument("--num-workers", type=int, default=1, help="lerobot-train's data-loading processes")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads of each training and evaluation")
-    parser.add_argument("--eval-jobs", type=int, default=2,
-                        help="lerobot-eval processes at a time (evaluation is not timed; training runs alone)")
-    parser.add_argument("--train-only", action="store_true", help="train (or resume) every run, evaluate nothing")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads of each training and evaluation"
+    )
+    parser.add_argument(
+        "--eval-jobs",
+        type=int,
+        default=2,
+        help="lerobot-eval processes at a time (evaluation is not timed; training runs alone)",
+    )
+    parser.add_argument(
+        "--train-only", action="store_true", help="train (or resume) every run, evaluate nothing"
+    )
     parser.add_argument("--work-dir", type=Path, default=Path("outputs/learning_curve"))
     parser.add_argument("--out", type=Path, default=RESULTS / "learning_curve" / "kitchen_one_subtask.md")
     parser.add_argument("--smoke", action="store_true")
     args = parser.parse_args(argv)
     for option in ("steps", "save_every"):
         if len(getattr(args, option)) not in (1, len(args.variants)):
-            parser.error(f"--{option.replace('_', '-')}: give one value, or one per variant ({len(args.variants)})")
-    budget = SMOKE if args.smoke else Budget(args.steps[0], args.save_every[0], args.batch_size, args.demo_episodes,
-                                             args.eval_episodes, min(10, args.eval_episodes), args.num_workers)
-    budgets = {name: budget if args.smoke else replace(budget, steps=args.steps[i % len(args.steps)],
-                                                       save_every=args.save_every[i % len(args.save_every)])
-               for i, name in enumerate(args.variants)}
+            parser.error(
+                f"--{option.replace('_', '-')}: give one value, or one per variant ({len(args.variants)})"
+            )
+    budget = (
+        SMOKE
+        if args.smoke
+        else Budget(
+            args.steps[0],
+            args.save_every[0],
+            args.batch_size,
+            args.demo_episodes,
+            args.eval_episodes,
+            min(10, args.eval_episodes),
+            args.num_workers,
+        )
+    )
+    budgets = {
+        name: budget
+        if args.smoke
+        else replace(
+            budget,
+            steps=args.steps[i % len(args.steps)],
+            save_every=args.save_every[i % len(args.save_every)],
+        )
+        for i, name in enumerate(args.variants)
+    }
     demos = record_demos(args.work_dir, budget)
     runs = {}
     for name in tqdm(args.variants, desc="variants"):
         for seed in args.seeds:
-            runs[(name, seed)] = train(name, VARIANTS[name], seed, demos, args.work_dir, budgets[name], args.threads)
+            runs[(name, seed)] = train(
+                name, VARIANTS[name], seed, demos, args.work_dir, budgets[name], args.threads
+            )
     if args.train_only:
         return 0
 
@@ -304,20 +435,35 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
     seeds = sorted({seed for _, seed in points})
     command = "python benchmarks/learning_curve.py " + " ".join(argv if argv is not None else sys.argv[1:])
     budget = next(iter(budgets.values()))
-    lines = header_lines("Learning curves: one-subtask Kitchen, p1 at 1 NFE", args.smoke, command, [
-        "budget: " + "; ".join(f"{name} {b.steps} steps (a checkpoint every {b.save_every})" for name, b in budgets.items())
-        + f", batch {budget.batch_size}, cosine learning rate over each run's steps; {budget.num_workers} "
-        f"data-loading worker(s), {args.threads} torch thread(s) per process, each training alone on the machine",
-        f"demos: {budget.demo_episodes} scripted-expert episodes requested (`msci-record-demos --num-subtasks 1`)",
-        f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "
-        f"--seed {args.eval_seed} + training seed (never used to choose settings); training seeds {seeds}",
-        "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",
-    ])
+    lines = header_lines(
+        "Learning curves: one-subtask Kitchen, p1 at 1 NFE",
+        args.smoke,
+        command,
+        [
+            "budget: "
+            + "; ".join(
+                f"{name} {b.steps} steps (a checkpoint every {b.save_every})" for name, b in budgets.items()
+            )
+            + f", batch {budget.batch_size}, cosine learning rate over each run's steps; {budget.num_workers} "
+            f"data-loading worker(s), {args.threads} torch thread(s) per process, each training alone on the machine",
+            f"demos: {budget.demo_episodes} scripted-expert episodes requested (`msci-record-demos --num-subtasks 1`)",
+            f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "
+            f"--seed {args.eval_seed} + training seed (never used to choose settings); training seeds {seeds}",
+            "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",
+        ],
+    )
     lines += ["| variant | lerobot-train arguments added |", "|---|---|"]
     for name in dict.fromkeys(label.split(" ")[0] for label in labels):
-        lines.append(f"| {name} | `{' '.join(VARIANTS[name].train_args) or '(none)'}` — {VARIANTS[name].description} |")
-    lines += ["", "## Success (p1) per checkpoint", "",
-              "| variant | step | minutes (mean over seeds) | p1 per seed | p1 mean |", "|---|---|---|---|---|"]
+        lines.append(
+            f"| {name} | `{' '.join(VARIANTS[name].train_args) or '(none)'}` — {VARIANTS[name].description} |"
+        )
+    lines += [
+        "",
+        "## Success (p1) per checkpoint",
+        "",
+        "| variant | step | minutes (mean over seeds) | p1 per seed | p1 mean |",
+        "|---|---|---|---|---|",
+    ]
     curves_minutes, curves_steps, raw = {}, {}, {}
     for label in labels:
         by_step = {}
@@ -330,26 +476,50 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
             p1 = [r[1] for r in rows]
             minutes = statistics.fmean(r[0] for r in rows)
             mean, std = statistics.fmean(p1), statistics.pstdev(p1) if len(p1) > 1 else 0.0
-            lines.append(f"| {label} | {step} | {minutes:.1f} | {' / '.join(f'{v:.2f}' for v in p1)} | {mean:.2f} |")
+            lines.append(
+                f"| {label} | {step} | {minutes:.1f} | {' / '.join(f'{v:.2f}' for v in p1)} | {mean:.2f} |"
+            )
             xs_m.append(minutes), xs_s.append(step), means.append(mean), stds.append(std)
             raw.setdefault(label, {})[step] = [{"seed": r[2], "minutes": r[0], **r[3]} for r in rows]
         curves_minutes[label] = (xs_m, means, stds)
         curves_steps[label] = (xs_s, means, stds)
-    lines += ["", "## Time to mastery (minutes of this CPU until the mean p1 over seeds first reaches it)", "",
-              "| variant | " + " | ".join(f"p1 ≥ {t}" for t in THRESHOLDS) + f" | p1, mean of the last (up to) {FINAL_POINTS} "
-              "checkpoints |", "|---|" + "---|" * (len(THRESHOLDS) + 1)]
+    lines += [
+        "",
+        "## Time to mastery (minutes of this CPU until the mean p1 over seeds first reaches it)",
+        "",
+        "| variant | "
+        + " | ".join(f"p1 ≥ {t}" for t in THRESHOLDS)
+        + f" | p1, mean of the last (up to) {FINAL_POINTS} "
+        "checkpoints |",
+        "|---|" + "---|" * (len(THRESHOLDS) + 1),
+    ]
     for label in labels:
         xs, means, _ = curves_minutes[label]
         budget_minutes = max(xs) if xs else 0.0
-        cells = [time_to(list(zip(xs, means)), t) for t in THRESHOLDS]
-        lines.append(f"| {label} | " + " | ".join(f"{c:.1f}" if c is not None else f"not within {budget_minutes:.0f}"
-                                                  for c in cells) + f" | {statistics.fmean(means[-FINAL_POINTS:]):.2f} |")
+        cells = [time_to(list(zip(xs, means, strict=True)), t) for t in THRESHOLDS]
+        lines.append(
+            f"| {label} | "
+            + " | ".join(f"{c:.1f}" if c is not None else f"not within {budget_minutes:.0f}" for c in cells)
+            + f" | {statistics.fmean(means[-FINAL_POINTS:]):.2f} |"
+        )
     stem = args.out.with_suffix("")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    line_chart(curves_minutes, "training wall-clock (min, 2-core CPU)", "p1 at 1 NFE", "One-subtask Kitchen",
-               Path(f"{stem}_vs_minutes.png"), ylim=(0, 1))
-    line_chart(curves_steps, "training steps", "p1 at 1 NFE", "One-subtask Kitchen", Path(f"{stem}_vs_steps.png"),
-               ylim=(0, 1))
+    line_chart(
+        curves_minutes,
+        "training wall-clock (min, 2-core CPU)",
+        "p1 at 1 NFE",
+        "One-subtask Kitchen",
+        Path(f"{stem}_vs_minutes.png"),
+        ylim=(0, 1),
+    )
+    line_chart(
+        curves_steps,
+        "training steps",
+        "p1 at 1 NFE",
+        "One-subtask Kitchen",
+        Path(f"{stem}_vs_steps.png"),
+        ylim=(0, 1),
+    )
     lines += ["", f"Plots: `{stem.name}_vs_minutes.png`, `{stem.name}_vs_steps.png`."]
     write_results(args.out, lines, {"budgets": {name: vars(b) for name, b in budgets.items()}, "points": raw})
 

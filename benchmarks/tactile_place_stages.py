@@ -34,13 +34,13 @@ import numpy as np
 import torch
 from lerobot.envs.utils import preprocess_observation
 from lerobot.policies.factory import make_pre_post_processors
+from msci_bench.results import grouped_bar_chart, header_lines, write_results
 from tqdm import tqdm
 
 from lerobot_policy_msci import MsciPolicy
 from lerobot_policy_msci.envs.configs import TACTILE_PLACE_FRONT_FEATURE, MsciTactilePlaceEnvConfig
 from lerobot_policy_msci.envs.tactile_place import MsciTactilePlaceEnv
 from lerobot_policy_msci.envs.tactile_place_expert import TactilePlaceExpert
-from msci_bench.results import grouped_bar_chart, header_lines, write_results
 
 RESULTS = Path(__file__).parent / "results"
 # The observation features the env type gives a policy.
@@ -48,8 +48,18 @@ TACTILE_PLACE_FEATURES = frozenset(MsciTactilePlaceEnvConfig().features_map.valu
 LIFT_M = 0.02
 NEAR_M = 0.010
 STAGES = ("grasped", "lifted", "within_10mm", "within_5mm", "success")
-EPISODE_KEYS = frozenset({"seed", *STAGES, "final_error_mm", "reach_error_x_mm", "reach_error_y_mm", "released",
-                          "in_hand_x_mm", "final_error_x_mm"})
+EPISODE_KEYS = frozenset(
+    {
+        "seed",
+        *STAGES,
+        "final_error_mm",
+        "reach_error_x_mm",
+        "reach_error_y_mm",
+        "released",
+        "in_hand_x_mm",
+        "final_error_x_mm",
+    }
+)
 EXPERT_ROW = "scripted expert (privileged)"
 
 
@@ -99,9 +109,15 @@ class EpisodeStages:
     def as_dict(self) -> dict:
         reach = [None, None] if self.reach_error_m is None else [float(1000 * e) for e in self.reach_error_m]
         in_hand = None if self.in_hand_x_m is None else 1000 * self.in_hand_x_m
-        return {**self.reached, "final_error_mm": 1000 * self.final_error_m, "reach_error_x_mm": reach[0],
-                "reach_error_y_mm": reach[1], "released": self.released, "in_hand_x_mm": in_hand,
-                "final_error_x_mm": 1000 * self.final_error_x_m}
+        return {
+            **self.reached,
+            "final_error_mm": 1000 * self.final_error_m,
+            "reach_error_x_mm": reach[0],
+            "reach_error_y_mm": reach[1],
+            "released": self.released,
+            "in_hand_x_mm": in_hand,
+            "final_error_x_mm": 1000 * self.final_error_x_m,
+        }
 
 
 def offset_carry_over(episodes: list[dict]) -> tuple[float, float, int] | None:
@@ -122,10 +138,14 @@ def offset_carry_over(episodes: list[dict]) -> tuple[float, float, int] | None:
 
 def observation_batch(observations: list[dict]) -> dict:
     """One observation per env, batched as lerobot-eval batches its vector env's (before the preprocessor)."""
-    batch = preprocess_observation({
-        "agent_pos": np.stack([o["agent_pos"] for o in observations]),
-        "pixels": {k: np.stack([o["pixels"][k] for o in observations]) for k in observations[0]["pixels"]},
-    })
+    batch = preprocess_observation(
+        {
+            "agent_pos": np.stack([o["agent_pos"] for o in observations]),
+            "pixels": {
+                k: np.stack([o["pixels"][k] for o in observations]) for k in observations[0]["pixels"]
+            },
+        }
+    )
     batch["task"] = [MsciTactilePlaceEnv.task_description] * len(observations)
     return batch
 
@@ -135,20 +155,28 @@ def rollout(checkpoint: Path, seeds: list[int], episode_length: int) -> list[dic
     policy = MsciPolicy.from_pretrained(checkpoint).eval()
     unknown = sorted(set(policy.config.input_features) - TACTILE_PLACE_FEATURES)
     if unknown:
-        raise SystemExit(f"{checkpoint}: inputs {unknown} are not msci_tactile_place features "
-                         f"{sorted(TACTILE_PLACE_FEATURES)}; is it a tactile_place work dir?")
+        raise SystemExit(
+            f"{checkpoint}: inputs {unknown} are not msci_tactile_place features "
+            f"{sorted(TACTILE_PLACE_FEATURES)}; is it a tactile_place work dir?"
+        )
     preprocessor, postprocessor = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
     # The camera at the size the policy was trained on (side_by_side.py --observation-size).
     front = policy.config.input_features.get(TACTILE_PLACE_FRONT_FEATURE)
-    camera = {} if front is None else {"observation_height": front.shape[1], "observation_width": front.shape[2]}
+    camera = (
+        {} if front is None else {"observation_height": front.shape[1], "observation_width": front.shape[2]}
+    )
     envs = [MsciTactilePlaceEnv(**camera) for _ in seeds]
     observations = [env.reset(seed=seed)[0] for env, seed in zip(envs, seeds, strict=True)]
     policy.reset()
-    torch.manual_seed(seeds[0])  # the prior's noise, as lerobot-eval's --seed does: a rerun gives the same episodes
+    torch.manual_seed(
+        seeds[0]
+    )  # the prior's noise, as lerobot-eval's --seed does: a rerun gives the same episodes
     stages = [EpisodeStages() for _ in envs]
     for _ in range(episode_length):
         with torch.inference_mode():
-            actions = postprocessor(policy.select_action(preprocessor(observation_batch(observations)))).numpy()
+            actions = postprocessor(
+                policy.select_action(preprocessor(observation_batch(observations)))
+            ).numpy()
         for i, env in enumerate(envs):
             observations[i], _, terminated, _, _ = env.step(actions[i])
             stages[i].update(env, terminated)
@@ -179,16 +207,21 @@ def checkpoints(work: Path) -> dict[str, dict[int, Path]]:
     found: dict[str, dict[int, Path]] = {}
     for done in sorted((work / "train").glob("*/seed*/train_result.json")):
         run = done.parent
-        found.setdefault(run.parent.name, {})[int(run.name.removeprefix("seed"))] = \
+        found.setdefault(run.parent.name, {})[int(run.name.removeprefix("seed"))] = (
             run / "checkpoints" / "last" / "pretrained_model"
+        )
     if not found:
         raise SystemExit(f"--work-dir {work}: no finished runs (train/<method>/seed<N>/train_result.json)")
     return found
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--work-dir", type=Path, required=True, help="a side_by_side.py work dir of tactile_place")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--work-dir", type=Path, required=True, help="a side_by_side.py work dir of tactile_place"
+    )
     parser.add_argument("--episodes", type=int, default=20, help="per checkpoint")
     parser.add_argument("--batch-size", type=int, default=10, help="episodes run in lockstep")
     parser.add_argument("--episode-length", type=int, default=200)
@@ -204,15 +237,16 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     runs = checkpoints(args.work_dir)
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
-    batches = [seeds[i:i + args.batch_size] for i in range(0, len(seeds), args.batch_size)]
+    batches = [seeds[i : i + args.batch_size] for i in range(0, len(seeds), args.batch_size)]
     raw: dict[str, dict[int, list[dict]]] = {}
     with tqdm(total=sum(map(len, runs.values())) * len(batches), desc="rollout batches") as bar:
         for method, by_seed in runs.items():
             for train_seed, checkpoint in by_seed.items():
                 # Kept in the run's dir (deleted with it when the runner retrains), so a rerun only rolls out
                 # the checkpoints that are new.
-                done = checkpoint.parents[2] / (f"stages_{args.episodes}x{args.episode_length}_from{seeds[0]}"
-                                                f"_batch{args.batch_size}.json")
+                done = checkpoint.parents[2] / (
+                    f"stages_{args.episodes}x{args.episode_length}_from{seeds[0]}_batch{args.batch_size}.json"
+                )
                 cached = json.loads(done.read_text()) if done.is_file() else []
                 # An earlier version's file (other per-episode numbers) is rolled out again.
                 if cached and all(e.keys() == EPISODE_KEYS for e in cached):
@@ -237,22 +271,44 @@ def main(argv: list[str] | None = None) -> int:
         lifted_errors = [e["final_error_mm"] for eps in by_seed.values() for e in eps if e["lifted"]]
         median_error = f"{statistics.median(lifted_errors):.1f}" if lifted_errors else "n/a (none lifted)"
         came_down = [e for eps in by_seed.values() for e in eps if e["reach_error_x_mm"] is not None]
-        reach = (" / ".join(f"{statistics.median(e[f'reach_error_{axis}_mm'] for e in came_down):.1f}" for axis in "xy")
-                 + f" ({len(came_down)})") if came_down else "n/a (never came down)"
+        reach = (
+            (
+                " / ".join(
+                    f"{statistics.median(e[f'reach_error_{axis}_mm'] for e in came_down):.1f}"
+                    for axis in "xy"
+                )
+                + f" ({len(came_down)})"
+            )
+            if came_down
+            else "n/a (never came down)"
+        )
         carry = offset_carry_over([e for eps in by_seed.values() for e in eps])
-        carry_cell = "n/a (under 3 put down)" if carry is None else f"{carry[0]:.2f}, {carry[1]:.2f} ({carry[2]})"
+        carry_cell = (
+            "n/a (under 3 put down)" if carry is None else f"{carry[0]:.2f}, {carry[1]:.2f} ({carry[2]})"
+        )
         cells = [" ".join(f"{v:.2f}" for v in per_seed[stage]) for stage in STAGES]
         seeds_cell = "-" if method == EXPERT_ROW else len(by_seed)
-        rows.append(f"| {method} | {seeds_cell} | " + " | ".join(cells)
-                    + f" | {median_error} | {reach} | {carry_cell} |")
+        rows.append(
+            f"| {method} | {seeds_cell} | "
+            + " | ".join(cells)
+            + f" | {median_error} | {reach} | {carry_cell} |"
+        )
     out = args.out or RESULTS / "tactile_place_stages" / (
-        "tactile_place_stages" + ("_smoke" if args.smoke else "") + ".md")
-    command = "python benchmarks/tactile_place_stages.py " + shlex.join(argv if argv is not None else sys.argv[1:])
-    lines = header_lines("Tactile place: the stages learned policies reach", args.smoke, command, [
-        f"checkpoints: every finished run in `{args.work_dir}` (its side-by-side results file gives their training)",
-        f"{args.episodes} episodes of at most {args.episode_length} steps per checkpoint, env seeds "
-        f"{seeds[0]}..{seeds[-1]}, {args.batch_size} in lockstep, 1 torch thread",
-    ]) + [
+        "tactile_place_stages" + ("_smoke" if args.smoke else "") + ".md"
+    )
+    command = "python benchmarks/tactile_place_stages.py " + shlex.join(
+        argv if argv is not None else sys.argv[1:]
+    )
+    lines = header_lines(
+        "Tactile place: the stages learned policies reach",
+        args.smoke,
+        command,
+        [
+            f"checkpoints: every finished run in `{args.work_dir}` (its side-by-side results file gives their training)",
+            f"{args.episodes} episodes of at most {args.episode_length} steps per checkpoint, env seeds "
+            f"{seeds[0]}..{seeds[-1]}, {args.batch_size} in lockstep, 1 torch thread",
+        ],
+    ) + [
         "Rate of episodes that reached each stage, one value per training seed (in seed order). Lifted: the",
         f"box held between both pads with its bottom {LIFT_M * 100:.0f} cm above the table. Within 10 / 5 mm: after",
         "lifting, the box rested released with its centre that close to a target's (max over x and y). The placement",
@@ -265,7 +321,8 @@ def main(argv: list[str] | None = None) -> int:
         "on its x offset in the hand when first lifted: 1 places as if the box were centred in the grasp, 0",
         "makes up for the offset, as the privileged expert does.",
         "",
-        "| method | seeds | " + " | ".join(STAGES)
+        "| method | seeds | "
+        + " | ".join(STAGES)
         + " | final error when lifted, median (mm) | reach error x / y, median (mm)"
         " | offset carried over: slope, r (n) |",
         "|---|---|" + "---|" * (len(STAGES) + 3),
@@ -274,8 +331,12 @@ def main(argv: list[str] | None = None) -> int:
         f"Plot: `{out.with_suffix('').name}.png` (mean over the seeds).",
     ]
     write_results(out, lines, {"command": command, "episodes": raw})
-    grouped_bar_chart(plotted, "share of episodes", "tactile place: stages reached (mean over training seeds)",
-                      out.with_suffix(".png"))
+    grouped_bar_chart(
+        plotted,
+        "share of episodes",
+        "tactile place: stages reached (mean over training seeds)",
+        out.with_suffix(".png"),
+    )
     return 0
 
 

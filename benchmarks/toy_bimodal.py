@@ -18,12 +18,12 @@ import time
 from pathlib import Path
 
 import torch
-from tqdm import tqdm
-
-from lerobot_policy_msci import MsciPolicy
 from msci_bench.results import header_lines, line_chart, write_results
 from msci_bench.stats import mean_std
 from msci_bench.tiny_policy import msci_policy
+from tqdm import tqdm
+
+from lerobot_policy_msci import MsciPolicy
 
 RESULTS = Path(__file__).parent / "results"
 MODE = 0.8
@@ -39,9 +39,18 @@ METHODS = {
 
 
 def make_policy(steps: int, overrides: dict) -> MsciPolicy:
-    return msci_policy({"observation.state": (2,)}, 1, n_obs_steps=1, horizon=4, n_action_steps=4,
-                       drop_n_last_frames=0, codebook_size=256, aga_n_start=min(500, steps // 4),
-                       consistency_schedule_steps=steps, **overrides)
+    return msci_policy(
+        {"observation.state": (2,)},
+        1,
+        n_obs_steps=1,
+        horizon=4,
+        n_action_steps=4,
+        drop_n_last_frames=0,
+        codebook_size=256,
+        aga_n_start=min(500, steps // 4),
+        consistency_schedule_steps=steps,
+        **overrides,
+    )
 
 
 def toy_batch(batch_size: int) -> dict:
@@ -74,13 +83,17 @@ def train_and_score(overrides: dict, seed: int, steps: int, batch_size: int, n_s
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--smoke", action="store_true", help="a tiny run that finishes in seconds")
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--samples", type=int, default=500)
-    parser.add_argument("--out", type=Path, default=None, help="results file (markdown); JSON and PNG beside it")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="results file (markdown); JSON and PNG beside it"
+    )
     args = parser.parse_args(argv)
     if args.smoke:
         args.steps, args.seeds, args.batch_size, args.samples = 4, 1, 8, 16
@@ -90,28 +103,46 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [(m, s) for m in METHODS for s in range(args.seeds)]
     for method, seed in tqdm(jobs, desc="train + score"):
         raw.setdefault(method, []).append(
-            train_and_score(METHODS[method], seed, args.steps, args.batch_size, args.samples))
+            train_and_score(METHODS[method], seed, args.steps, args.batch_size, args.samples)
+        )
 
-    summary = {m: {n: mean_std([r["scores"][n]["hit_rate"] for r in runs]) for n in NFES} for m, runs in raw.items()}
+    summary = {
+        m: {n: mean_std([r["scores"][n]["hit_rate"] for r in runs]) for n in NFES} for m, runs in raw.items()
+    }
     command = "python benchmarks/toy_bimodal.py " + " ".join(argv if argv is not None else sys.argv[1:])
     header = "| method | " + " | ".join(f"hit rate, {n} NFE" for n in NFES) + " | train s / seed |"
-    lines = header_lines("Toy bimodal chunks: one-step quality", args.smoke, command, [
-        f"budget: {args.steps} AdamW steps (lr 1e-3, batch {args.batch_size}) per seed, {args.seeds} seeds, "
-        f"{args.samples} samples scored per NFE; a tiny UDiT1d (hidden 32), state-only observation",
-        f"task: every chunk is all +{MODE} or all -{MODE}; a hit is a chunk within {TOLERANCE} of a mode",
-    ]) + [
+    lines = header_lines(
+        "Toy bimodal chunks: one-step quality",
+        args.smoke,
+        command,
+        [
+            f"budget: {args.steps} AdamW steps (lr 1e-3, batch {args.batch_size}) per seed, {args.seeds} seeds, "
+            f"{args.samples} samples scored per NFE; a tiny UDiT1d (hidden 32), state-only observation",
+            f"task: every chunk is all +{MODE} or all -{MODE}; a hit is a chunk within {TOLERANCE} of a mode",
+        ],
+    ) + [
         header,
         "|---|" + "---|" * (len(NFES) + 1),
-        *[f"| {m} | " + " | ".join(f"{by[n][0]:.3f} ± {by[n][1]:.3f}" for n in NFES)
-          + f" | {statistics.mean(r['train_s'] for r in raw[m]):.0f} |" for m, by in summary.items()],
+        *[
+            f"| {m} | "
+            + " | ".join(f"{by[n][0]:.3f} ± {by[n][1]:.3f}" for n in NFES)
+            + f" | {statistics.mean(r['train_s'] for r in raw[m]):.0f} |"
+            for m, by in summary.items()
+        ],
         "",
         "Mean ± std over seeds. Per-seed numbers, including the fraction of positive chunks (0.5 = both modes",
         "kept), are in the JSON file beside this one; the plot is the PNG beside it.",
     ]
     write_results(out, lines, {"command": command, "runs": raw})
-    line_chart({m: (NFES, [by[n][0] for n in NFES], [by[n][1] for n in NFES]) for m, by in summary.items()},
-               "NFE (sampling steps)", f"hit rate (all actions within {TOLERANCE} of a mode)",
-               "Toy bimodal chunks: one-step quality", out.with_suffix(".png"), log_x=True, ylim=(0, 1))
+    line_chart(
+        {m: (NFES, [by[n][0] for n in NFES], [by[n][1] for n in NFES]) for m, by in summary.items()},
+        "NFE (sampling steps)",
+        f"hit rate (all actions within {TOLERANCE} of a mode)",
+        "Toy bimodal chunks: one-step quality",
+        out.with_suffix(".png"),
+        log_x=True,
+        ylim=(0, 1),
+    )
     return 0
 
 

@@ -17,15 +17,14 @@ import time
 from pathlib import Path
 
 import torch
+from learning_curve import DEMO_TRAIN_ARGS, EMA, FAST
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.datasets.sampler import EpisodeAwareSampler
 from lerobot.policies.factory import make_policy, make_pre_post_processors
-from tqdm import tqdm
-
-from learning_curve import DEMO_TRAIN_ARGS, EMA, FAST
 from msci_bench.overrides import policy_config
 from msci_bench.results import bar_chart, header_lines, write_results
+from tqdm import tqdm
 
 from lerobot_policy_msci import MsciConfig
 
@@ -48,19 +47,40 @@ def setting_config(args: tuple[str, ...]) -> MsciConfig:
     return policy_config([*DEMO_TRAIN_ARGS, *args, "--policy.device=cpu", "--policy.push_to_hub=false"])
 
 
-def measure(name: str, args: tuple[str, ...], threads: int, workers: int, root: Path, batch_size: int,
-            warmup: int, steps: int) -> dict:
+def measure(
+    name: str,
+    args: tuple[str, ...],
+    threads: int,
+    workers: int,
+    root: Path,
+    batch_size: int,
+    warmup: int,
+    steps: int,
+) -> dict:
     torch.set_num_threads(threads)
     cfg = setting_config(args)
     meta = LeRobotDatasetMetadata("local/throughput", root=root)
-    dataset = LeRobotDataset("local/throughput", root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta))
+    dataset = LeRobotDataset(
+        "local/throughput", root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta)
+    )
     policy = make_policy(cfg, ds_meta=meta).train()
     preprocessor, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
     optimizer = cfg.get_optimizer_preset().build(policy.get_optim_params())
-    sampler = EpisodeAwareSampler(meta.episodes["dataset_from_index"], meta.episodes["dataset_to_index"],
-                                  drop_n_last_frames=cfg.drop_n_last_frames, shuffle=True, seed=0)
-    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, sampler=sampler, num_workers=workers,
-                                         drop_last=True, persistent_workers=workers > 0)
+    sampler = EpisodeAwareSampler(
+        meta.episodes["dataset_from_index"],
+        meta.episodes["dataset_to_index"],
+        drop_n_last_frames=cfg.drop_n_last_frames,
+        shuffle=True,
+        seed=0,
+    )
+    loader = torch.utils.data.DataLoader(
+        dataset,
+        batch_size=batch_size,
+        sampler=sampler,
+        num_workers=workers,
+        drop_last=True,
+        persistent_workers=workers > 0,
+    )
 
     def batches():
         while True:
@@ -92,23 +112,37 @@ def measure(name: str, args: tuple[str, ...], threads: int, workers: int, root: 
         start = time.perf_counter()
         train_step(cached)
         compute_s.append(time.perf_counter() - start)
-    del stream, loader
-    return {"setting": name, "threads": threads, "workers": workers,
-            "samples_per_s": batch_size / statistics.fmean(step_s),
-            "data_samples_per_s": batch_size / statistics.fmean(data_s),
-            "step_samples_per_s": batch_size / statistics.fmean(compute_s),
-            "raw_step_s": step_s, "raw_data_s": data_s, "raw_compute_s": compute_s}
+    del stream
+    return {
+        "setting": name,
+        "threads": threads,
+        "workers": workers,
+        "samples_per_s": batch_size / statistics.fmean(step_s),
+        "data_samples_per_s": batch_size / statistics.fmean(data_s),
+        "step_samples_per_s": batch_size / statistics.fmean(compute_s),
+        "raw_step_s": step_s,
+        "raw_data_s": data_s,
+        "raw_compute_s": compute_s,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--dataset-root", type=Path, required=False,
-                        help="a one-subtask Kitchen demo dataset (msci-record-demos --task kitchen --num-subtasks 1)")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--dataset-root",
+        type=Path,
+        required=False,
+        help="a one-subtask Kitchen demo dataset (msci-record-demos --task kitchen --num-subtasks 1)",
+    )
     parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--warmup", type=int, default=10)
     parser.add_argument("--steps", type=int, default=40)
-    parser.add_argument("--out", type=Path, default=RESULTS / "training_throughput" / "kitchen_one_subtask.md")
+    parser.add_argument(
+        "--out", type=Path, default=RESULTS / "training_throughput" / "kitchen_one_subtask.md"
+    )
     parser.add_argument("--smoke", action="store_true")
     args = parser.parse_args(argv)
     if args.dataset_root is None:
@@ -116,24 +150,42 @@ def main(argv: list[str] | None = None) -> int:
     splits = SPLITS[:1] if args.smoke else SPLITS
     settings = args.settings[:2] if args.smoke else args.settings
     batch_size, warmup, steps = (4, 1, 2) if args.smoke else (args.batch_size, args.warmup, args.steps)
-    rows = [measure(name, SETTINGS[name], threads, workers, args.dataset_root, batch_size, warmup, steps)
-            for name in tqdm(settings, desc="settings") for threads, workers in splits]
-    lines = header_lines("Training throughput: samples per second of lerobot-train's loop", args.smoke,
-                         "python benchmarks/training_throughput.py " + " ".join(argv if argv is not None else []), [
-        f"dataset: `{args.dataset_root}`; batch {batch_size}; {warmup} warm-up steps, then {steps} timed",
-        "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",
-    ])
-    lines += ["| setting | arguments added | torch threads | data workers | samples/s (loop) | samples/s (data "
-              "loader alone) | samples/s (training step alone) |", "|---|---|---|---|---|---|---|"]
+    rows = [
+        measure(name, SETTINGS[name], threads, workers, args.dataset_root, batch_size, warmup, steps)
+        for name in tqdm(settings, desc="settings")
+        for threads, workers in splits
+    ]
+    lines = header_lines(
+        "Training throughput: samples per second of lerobot-train's loop",
+        args.smoke,
+        "python benchmarks/training_throughput.py " + " ".join(argv if argv is not None else []),
+        [
+            f"dataset: `{args.dataset_root}`; batch {batch_size}; {warmup} warm-up steps, then {steps} timed",
+            "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",
+        ],
+    )
+    lines += [
+        "| setting | arguments added | torch threads | data workers | samples/s (loop) | samples/s (data "
+        "loader alone) | samples/s (training step alone) |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['setting']} | `{' '.join(SETTINGS[r['setting']]) or '(none)'}` | {r['threads']} | "
-                     f"{r['workers']} | {r['samples_per_s']:.0f} | {r['data_samples_per_s']:.0f} | "
-                     f"{r['step_samples_per_s']:.0f} |")
+        lines.append(
+            f"| {r['setting']} | `{' '.join(SETTINGS[r['setting']]) or '(none)'}` | {r['threads']} | "
+            f"{r['workers']} | {r['samples_per_s']:.0f} | {r['data_samples_per_s']:.0f} | "
+            f"{r['step_samples_per_s']:.0f} |"
+        )
     best = {}
     for r in rows:
         best[r["setting"]] = max(best.get(r["setting"], 0.0), r["samples_per_s"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    bar_chart(best, None, "samples / s (best split)", "lerobot-train loop, one-subtask Kitchen", args.out.with_suffix(".png"))
+    bar_chart(
+        best,
+        None,
+        "samples / s (best split)",
+        "lerobot-train loop, one-subtask Kitchen",
+        args.out.with_suffix(".png"),
+    )
     lines += ["", f"Plot: `{args.out.with_suffix('.png').name}` (each setting's best split)."]
     write_results(args.out, lines, {"rows": rows})
     return 0

@@ -17,7 +17,7 @@ model = nn.Sequential(nn.Linear(4, 64), nn.Tanh(), nn.Linear(64, 2))
 optimizer = torch.optim.AdamW(model.parameters(), lr=1e-3)
 aga = AdaptiveGradientAllocation(c_init=1.0, gamma=0.5, beta=0.9, n_start=50)
 
-for step in (bar := trange(300, desc="training")):
+for _ in (bar := trange(300, desc="training")):
     x = torch.randn(128, 4)
     out = model(x)
     loss_main = ((out[:, 0] - x[:, 0].sin()) ** 2).mean()
@@ -28,5 +28,7 @@ for step in (bar := trange(300, desc="training")):
     optimizer.zero_grad()
     bar.set_postfix(alpha1=f"{stats['alpha1']:.3f}", c=f"{stats['aga_c']:.3f}", loss=f"{loss.item():.4f}")
 
-print(f"final: loss_main={loss_main.item():.4f} loss_small={loss_small.item():.5f} "
-      f"alpha1={stats['alpha1']:.3f} alpha2={stats['alpha2']:.3f} c={stats['aga_c']:.3f}")
+print(
+    f"final: loss_main={loss_main.item():.4f} loss_small={loss_small.item():.5f} "
+    f"alpha1={stats['alpha1']:.3f} alpha2={stats['alpha2']:.3f} c={stats['aga_c']:.3f}"
+)

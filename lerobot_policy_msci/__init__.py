@@ -14,9 +14,9 @@ except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+unknown"
 
 from .configuration_msci import MsciConfig
+from .envs.configs import MsciKitchenEnvConfig  # noqa: F401  (registers the env types)
 from .modeling_msci import MsciPolicy
 from .processor_msci import make_msci_pre_post_processors
 from .sim_arm import MsciScriptedLeaderConfig, MsciSimArmConfig, MujocoCameraConfig  # noqa: F401  (registers them)
-from .envs.configs import MsciKitchenEnvConfig  # noqa: F401  (registers the env types)
 
 __all__ = ["MsciConfig", "MsciPolicy", "make_msci_pre_post_processors", "__version__"]

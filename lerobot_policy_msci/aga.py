@@ -79,7 +79,9 @@ def aga_alpha(c: float, norm_fm: float, norm_mc: float, cos_delta: float) -> flo
     return numerator / (a * (c - d) + numerator)
 
 
-def rescale_to_mean_gradient(w1: float, w2: float, g1_sq: float, g2_sq: float, g1_dot_g2: float) -> tuple[float, float]:
+def rescale_to_mean_gradient(
+    w1: float, w2: float, g1_sq: float, g2_sq: float, g1_dot_g2: float
+) -> tuple[float, float]:
     """Scale (w1, w2) so that |w1·g1 + w2·g2| = |½(g1 + g2)|, keeping the direction.
 
     The closed form makes α1 ≈ B/(A + B) when |g_FM| = A ≫ |g_MC| = B, so the update shrinks to about
@@ -95,8 +97,15 @@ def rescale_to_mean_gradient(w1: float, w2: float, g1_sq: float, g2_sq: float, g
     return w1 * scale, w2 * scale
 
 
-def update_c(c: float, loss_fm: float, loss_mc: float, last_loss_fm: float, last_loss_mc: float,
-             gamma: float, beta: float) -> float:
+def update_c(
+    c: float,
+    loss_fm: float,
+    loss_mc: float,
+    last_loss_fm: float,
+    last_loss_mc: float,
+    gamma: float,
+    beta: float,
+) -> float:
     """Equations new_c and update_c: c grows when L_MC descends more slowly than L_FM.
 
     v_i = L_i / L_i_last; c_new = c·exp(γ(v2/v1 − 1)); c ← βc + (1 − β)c_new, clamped to the
@@ -146,8 +155,15 @@ class AdaptiveGradientAllocation(nn.Module):
         optimizer.step()
     """
 
-    def __init__(self, c_init: float = 1.0, gamma: float = 0.5, beta: float = 0.9, n_start: int = 500,
-                 gradient_mode: str = "surrogate", keep_gradient_scale: bool = False):
+    def __init__(
+        self,
+        c_init: float = 1.0,
+        gamma: float = 0.5,
+        beta: float = 0.9,
+        n_start: int = 500,
+        gradient_mode: str = "surrogate",
+        keep_gradient_scale: bool = False,
+    ):
         super().__init__()
         if gradient_mode not in GRADIENT_MODES:
             raise ValueError(f"gradient_mode must be one of {GRADIENT_MODES}, got {gradient_mode!r}")
@@ -162,7 +178,9 @@ class AdaptiveGradientAllocation(nn.Module):
         self.register_buffer("last_loss_mc", torch.tensor(0.0, dtype=torch.float64))
         self.register_buffer("step", torch.tensor(0, dtype=torch.int64))
 
-    def decide(self, loss_fm: float, loss_mc: float, g1_sq: float, g2_sq: float, g1_dot_g2: float) -> AgaDecision:
+    def decide(
+        self, loss_fm: float, loss_mc: float, g1_sq: float, g2_sq: float, g1_dot_g2: float
+    ) -> AgaDecision:
         """Advance the state by one step and return the weights for this step.
 
         Non-finite inputs leave the state untouched and return 0.5 / 0.5 ("skipped").
@@ -181,7 +199,9 @@ class AdaptiveGradientAllocation(nn.Module):
             branch = "pcgrad"
         else:
             if last_fm > 0 and last_mc > 0 and loss_fm > 0 and loss_mc > 0:
-                self.c.fill_(update_c(float(self.c), loss_fm, loss_mc, last_fm, last_mc, self.gamma, self.beta))
+                self.c.fill_(
+                    update_c(float(self.c), loss_fm, loss_mc, last_fm, last_mc, self.gamma, self.beta)
+                )
             c = float(self.c)
             if norm_fm > 0 and norm_mc > 0 and c_satisfies_constraint(c, norm_fm, norm_mc, cos):
                 w1 = aga_alpha(c, norm_fm, norm_mc, cos)
@@ -200,7 +220,9 @@ class AdaptiveGradientAllocation(nn.Module):
         self.step += 1
         return AgaDecision(w1, w2, branch, cos, norm_fm, norm_mc)
 
-    def forward(self, loss_fm: Tensor, loss_mc: Tensor, params: Sequence[nn.Parameter]) -> tuple[Tensor, dict]:
+    def forward(
+        self, loss_fm: Tensor, loss_mc: Tensor, params: Sequence[nn.Parameter]
+    ) -> tuple[Tensor, dict]:
         """Return a loss whose backward gives α1·g1 + α2·g2 and whose value is L_FM + L_MC, and the AGA
         metrics as floats.
 
@@ -254,6 +276,8 @@ def gradient_products(g1: Iterable[Tensor], g2: Iterable[Tensor]) -> tuple[float
     if not pairs:
         return 0.0, 0.0, 0.0
     # One stacked reduction and a single device-to-host copy, not one per parameter.
-    products = torch.stack([torch.stack([(a * a).sum(), (b * b).sum(), (a * b).sum()]) for a, b in pairs]).sum(0)
+    products = torch.stack(
+        [torch.stack([(a * a).sum(), (b * b).sum(), (a * b).sum()]) for a, b in pairs]
+    ).sum(0)
     g1_sq, g2_sq, dot = products.tolist()
     return g1_sq, g2_sq, dot

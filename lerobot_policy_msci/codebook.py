@@ -28,8 +28,16 @@ class GaussianCodebook(nn.Module):
         """Noise of shape (batch_size, *sample_shape) on the codebook's device."""
         device = self.entries.device
         if self.size == 0:
-            return torch.randn((batch_size, *self.sample_shape), generator=generator,
-                               device=generator.device if generator is not None else device).to(device)
-        index = torch.randint(0, self.size, (batch_size,), generator=generator,
-                              device=generator.device if generator is not None else device)
+            return torch.randn(
+                (batch_size, *self.sample_shape),
+                generator=generator,
+                device=generator.device if generator is not None else device,
+            ).to(device)
+        index = torch.randint(
+            0,
+            self.size,
+            (batch_size,),
+            generator=generator,
+            device=generator.device if generator is not None else device,
+        )
         return self.entries[index.to(device)]

@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamWConfig
-from lerobot.policies.rtc.configuration_rtc import RTCConfig
 from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
+from lerobot.policies.rtc.configuration_rtc import RTCConfig
 
 from .aga import GRADIENT_MODES
 from .shortcut import CONSISTENCY_SCHEDULES
@@ -19,6 +19,7 @@ logger = logging.getLogger(__name__)
 # "msci" is the method; the other two are the baselines it is compared with, on the same network.
 TRAINING_OBJECTIVES = ("msci", "flow_matching", "meanflow")
 CONSISTENCY_REDUCTIONS = ("sum", "mean")
+
 
 @PreTrainedConfig.register_subclass("msci")
 @dataclass
@@ -263,81 +264,172 @@ class MsciConfig(PreTrainedConfig):
         if self.crop_shape is not None:
             _require(
                 len(self.crop_shape) == 2 and all(int(s) > 0 for s in self.crop_shape),
-                "crop_shape", "a pair of positive integers (H, W) or None", self.crop_shape,
+                "crop_shape",
+                "a pair of positive integers (H, W) or None",
+                self.crop_shape,
             )
         _require(self.tactile_min_size >= 0, "tactile_min_size", ">= 0", self.tactile_min_size)
-        for name in ("spatial_softmax_num_keypoints", "obs_token_dim", "fusion_num_layers", "fusion_num_heads",
-                     "hidden_dim", "num_heads", "num_encoder_layers"):
+        for name in (
+            "spatial_softmax_num_keypoints",
+            "obs_token_dim",
+            "fusion_num_layers",
+            "fusion_num_heads",
+            "hidden_dim",
+            "num_heads",
+            "num_encoder_layers",
+        ):
             _require(getattr(self, name) >= 1, name, ">= 1", getattr(self, name))
-        _require(self.obs_token_dim % self.fusion_num_heads == 0, "obs_token_dim",
-                 f"divisible by fusion_num_heads={self.fusion_num_heads}", self.obs_token_dim)
+        _require(
+            self.obs_token_dim % self.fusion_num_heads == 0,
+            "obs_token_dim",
+            f"divisible by fusion_num_heads={self.fusion_num_heads}",
+            self.obs_token_dim,
+        )
         _require_valid(check_udit1d_sizes, self.hidden_dim, self.num_heads, self.actions_per_token)
         _require(self.mlp_ratio > 0, "mlp_ratio", "> 0", self.mlp_ratio)
-        _require(self.horizon % self.actions_per_token == 0, "actions_per_token",
-                 f"a divisor of horizon={self.horizon}", self.actions_per_token)
+        _require(
+            self.horizon % self.actions_per_token == 0,
+            "actions_per_token",
+            f"a divisor of horizon={self.horizon}",
+            self.actions_per_token,
+        )
         _require(0.0 <= self.dropout < 1.0, "dropout", "in [0, 1)", self.dropout)
 
-        _require(self.training_objective in TRAINING_OBJECTIVES, "training_objective",
-                 f"one of {list(TRAINING_OBJECTIVES)}", self.training_objective)
-        _require(self.training_objective == "msci" or not self.use_aga, "use_aga",
-                 f"False with training_objective={self.training_objective!r} (AGA combines two losses; it has one)",
-                 self.use_aga)
-        _require(not self.weight_losses_by_batch_share or (self.training_objective == "msci" and not self.use_aga),
-                 "weight_losses_by_batch_share",
-                 f"False with use_aga=True or a one-loss training_objective (got use_aga={self.use_aga}, "
-                 f"training_objective={self.training_objective!r})", self.weight_losses_by_batch_share)
-        _require(self.training_objective != "meanflow" or not self.do_mask_loss_for_padding,
-                 "do_mask_loss_for_padding", "False with training_objective='meanflow'", self.do_mask_loss_for_padding)
-        _require(self.meanflow_adaptive_weight_power >= 0.0, "meanflow_adaptive_weight_power", ">= 0",
-                 self.meanflow_adaptive_weight_power)
-        _require(self.consistency_schedule in CONSISTENCY_SCHEDULES, "consistency_schedule",
-                 f"one of {list(CONSISTENCY_SCHEDULES)}", self.consistency_schedule)
+        _require(
+            self.training_objective in TRAINING_OBJECTIVES,
+            "training_objective",
+            f"one of {list(TRAINING_OBJECTIVES)}",
+            self.training_objective,
+        )
+        _require(
+            self.training_objective == "msci" or not self.use_aga,
+            "use_aga",
+            f"False with training_objective={self.training_objective!r} (AGA combines two losses; it has one)",
+            self.use_aga,
+        )
+        _require(
+            not self.weight_losses_by_batch_share or (self.training_objective == "msci" and not self.use_aga),
+            "weight_losses_by_batch_share",
+            f"False with use_aga=True or a one-loss training_objective (got use_aga={self.use_aga}, "
+            f"training_objective={self.training_objective!r})",
+            self.weight_losses_by_batch_share,
+        )
+        _require(
+            self.training_objective != "meanflow" or not self.do_mask_loss_for_padding,
+            "do_mask_loss_for_padding",
+            "False with training_objective='meanflow'",
+            self.do_mask_loss_for_padding,
+        )
+        _require(
+            self.meanflow_adaptive_weight_power >= 0.0,
+            "meanflow_adaptive_weight_power",
+            ">= 0",
+            self.meanflow_adaptive_weight_power,
+        )
+        _require(
+            self.consistency_schedule in CONSISTENCY_SCHEDULES,
+            "consistency_schedule",
+            f"one of {list(CONSISTENCY_SCHEDULES)}",
+            self.consistency_schedule,
+        )
         max_k = max(CONSISTENCY_SCHEDULES[self.consistency_schedule])
         min_levels = (max_k - 1).bit_length()
-        _require(self.num_step_levels >= min_levels, "num_step_levels",
-                 f">= {min_levels} so that {max_k} steps of the smallest size fit in [0, 1]", self.num_step_levels)
-        _require(self.consistency_loss_reduction in CONSISTENCY_REDUCTIONS, "consistency_loss_reduction",
-                 f"one of {list(CONSISTENCY_REDUCTIONS)}", self.consistency_loss_reduction)
-        _require(0.0 < self.consistency_fraction < 1.0, "consistency_fraction",
-                 "in (0, 1) (the paper uses 1/8 to 1/4)", self.consistency_fraction)
-        _require(self.consistency_schedule_steps >= 1, "consistency_schedule_steps", ">= 1",
-                 self.consistency_schedule_steps)
+        _require(
+            self.num_step_levels >= min_levels,
+            "num_step_levels",
+            f">= {min_levels} so that {max_k} steps of the smallest size fit in [0, 1]",
+            self.num_step_levels,
+        )
+        _require(
+            self.consistency_loss_reduction in CONSISTENCY_REDUCTIONS,
+            "consistency_loss_reduction",
+            f"one of {list(CONSISTENCY_REDUCTIONS)}",
+            self.consistency_loss_reduction,
+        )
+        _require(
+            0.0 < self.consistency_fraction < 1.0,
+            "consistency_fraction",
+            "in (0, 1) (the paper uses 1/8 to 1/4)",
+            self.consistency_fraction,
+        )
+        _require(
+            self.consistency_schedule_steps >= 1,
+            "consistency_schedule_steps",
+            ">= 1",
+            self.consistency_schedule_steps,
+        )
         _require(0.0 < self.ema_decay < 1.0, "ema_decay", "in (0, 1)", self.ema_decay)
         _require(self.ema_weights_power > 0.0, "ema_weights_power", "> 0", self.ema_weights_power)
-        _require(0.0 <= self.ema_weights_max_decay < 1.0, "ema_weights_max_decay", "in [0, 1)",
-                 self.ema_weights_max_decay)
+        _require(
+            0.0 <= self.ema_weights_max_decay < 1.0,
+            "ema_weights_max_decay",
+            "in [0, 1)",
+            self.ema_weights_max_decay,
+        )
 
         _require(0.0 < self.aga_c_init <= 1.0, "aga_c_init", "in (0, 1]", self.aga_c_init)
         _require(self.aga_gamma >= 0.0, "aga_gamma", ">= 0", self.aga_gamma)
         _require(0.0 <= self.aga_beta < 1.0, "aga_beta", "in [0, 1)", self.aga_beta)
         _require(self.aga_n_start >= 0, "aga_n_start", ">= 0", self.aga_n_start)
-        _require(self.aga_gradient_mode in GRADIENT_MODES, "aga_gradient_mode", f"one of {list(GRADIENT_MODES)}",
-                 self.aga_gradient_mode)
+        _require(
+            self.aga_gradient_mode in GRADIENT_MODES,
+            "aga_gradient_mode",
+            f"one of {list(GRADIENT_MODES)}",
+            self.aga_gradient_mode,
+        )
 
-        _require(self.codebook_size >= 0, "codebook_size", ">= 0 (0 disables the codebook)", self.codebook_size)
+        _require(
+            self.codebook_size >= 0, "codebook_size", ">= 0 (0 disables the codebook)", self.codebook_size
+        )
         _require(self.num_inference_steps >= 1, "num_inference_steps", ">= 1", self.num_inference_steps)
-        _require(self.temporal_ensemble_coeff is None or self.n_action_steps == 1, "n_action_steps",
-                 f"1 with temporal_ensemble_coeff={self.temporal_ensemble_coeff} (a new chunk every step)",
-                 self.n_action_steps)
+        _require(
+            self.temporal_ensemble_coeff is None or self.n_action_steps == 1,
+            "n_action_steps",
+            f"1 with temporal_ensemble_coeff={self.temporal_ensemble_coeff} (a new chunk every step)",
+            self.n_action_steps,
+        )
         if self.rtc_config is not None and self.rtc_config.enabled:
             self.check_rtc_compatible()
-        _require(self.on_nonfinite_batch in ("raise", "skip"), "on_nonfinite_batch", 'one of ["raise", "skip"]',
-                 self.on_nonfinite_batch)
+        _require(
+            self.on_nonfinite_batch in ("raise", "skip"),
+            "on_nonfinite_batch",
+            'one of ["raise", "skip"]',
+            self.on_nonfinite_batch,
+        )
 
         _require(self.optimizer_lr > 0.0, "optimizer_lr", "> 0", self.optimizer_lr)
-        _require(self.optimizer_lr_backbone is None or self.optimizer_lr_backbone > 0.0, "optimizer_lr_backbone",
-                 "> 0, or None for optimizer_lr", self.optimizer_lr_backbone)
-        _require(self.optimizer_grad_clip_norm > 0.0, "optimizer_grad_clip_norm", "> 0", self.optimizer_grad_clip_norm)
-        _require(self.scheduler_warmup_steps >= 0, "scheduler_warmup_steps", ">= 0", self.scheduler_warmup_steps)
+        _require(
+            self.optimizer_lr_backbone is None or self.optimizer_lr_backbone > 0.0,
+            "optimizer_lr_backbone",
+            "> 0, or None for optimizer_lr",
+            self.optimizer_lr_backbone,
+        )
+        _require(
+            self.optimizer_grad_clip_norm > 0.0,
+            "optimizer_grad_clip_norm",
+            "> 0",
+            self.optimizer_grad_clip_norm,
+        )
+        _require(
+            self.scheduler_warmup_steps >= 0, "scheduler_warmup_steps", ">= 0", self.scheduler_warmup_steps
+        )
 
     def check_rtc_compatible(self) -> None:
         """Real-Time Chunking's requirements; checked again when lerobot-rollout enables RTC on a loaded policy."""
-        _require(self.n_obs_steps == 1, "n_obs_steps",
-                 "1 for Real-Time Chunking (its thread sees observations at its own rate, so a history of "
-                 "several frames would not be one control step apart); train with --policy.n_obs_steps=1 or use "
-                 "--inference.type=sync", self.n_obs_steps)
-        _require(self.temporal_ensemble_coeff is None, "temporal_ensemble_coeff",
-                 "None with Real-Time Chunking (RTC blends the chunks itself)", self.temporal_ensemble_coeff)
+        _require(
+            self.n_obs_steps == 1,
+            "n_obs_steps",
+            "1 for Real-Time Chunking (its thread sees observations at its own rate, so a history of "
+            "several frames would not be one control step apart); train with --policy.n_obs_steps=1 or use "
+            "--inference.type=sync",
+            self.n_obs_steps,
+        )
+        _require(
+            self.temporal_ensemble_coeff is None,
+            "temporal_ensemble_coeff",
+            "None with Real-Time Chunking (RTC blends the chunks itself)",
+            self.temporal_ensemble_coeff,
+        )
 
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(
@@ -357,13 +449,20 @@ class MsciConfig(PreTrainedConfig):
                 raise ValueError(f"excluded_observation_features: {key!r} is not an observation feature key")
             self.input_features.pop(key, None)
         if self.action_feature is None:
-            raise ValueError(f"msci needs an 'action' output feature; got output features {list(self.output_features)}")
+            raise ValueError(
+                f"msci needs an 'action' output feature; got output features {list(self.output_features)}"
+            )
         if len(self.action_feature.shape) != 1:
             raise ValueError(f"action: expected a 1-D action vector, got shape {self.action_feature.shape}")
-        empty = [(key, tuple(ft.shape)) for key, ft in {**self.input_features, **self.output_features}.items()
-                 if 0 in tuple(ft.shape)]
+        empty = [
+            (key, tuple(ft.shape))
+            for key, ft in {**self.input_features, **self.output_features}.items()
+            if 0 in tuple(ft.shape)
+        ]
         if empty:
-            raise ValueError(f"{empty[0][0]}: expected a feature with at least one element, got shape {empty[0][1]}")
+            raise ValueError(
+                f"{empty[0][0]}: expected a feature with at least one element, got shape {empty[0][1]}"
+            )
         if not self.state_features and not self.image_features:
             raise ValueError(
                 "msci needs at least one state ('observation.state' or 'observation.environment_state') or image "
@@ -371,13 +470,16 @@ class MsciConfig(PreTrainedConfig):
             )
         unknown = sorted(set(self.tactile_feature_keys or []) - set(self.image_features))
         if unknown:
-            raise ValueError(f"tactile_feature_keys {unknown} are not image input features; the image features "
-                             f"are {sorted(self.image_features)}")
+            raise ValueError(
+                f"tactile_feature_keys {unknown} are not image input features; the image features "
+                f"are {sorted(self.image_features)}"
+            )
         for key, ft in self.image_features.items():
             if len(ft.shape) != 3:
                 raise ValueError(f"{key}: expected an image feature of shape (C, H, W), got {ft.shape}")
-            crop_too_big = self.crop_shape is not None and (self.crop_shape[0] > ft.shape[1]
-                                                            or self.crop_shape[1] > ft.shape[2])
+            crop_too_big = self.crop_shape is not None and (
+                self.crop_shape[0] > ft.shape[1] or self.crop_shape[1] > ft.shape[2]
+            )
             if key not in self.tactile_features and crop_too_big:
                 raise ValueError(f"crop_shape {tuple(self.crop_shape)} must fit in {key} of shape {ft.shape}")
 
@@ -392,7 +494,8 @@ class MsciConfig(PreTrainedConfig):
     def state_features(self) -> dict[str, PolicyFeature]:
         """The state-like inputs (robot state and environment state), each encoded by its own MLP."""
         return {
-            key: ft for key, ft in (self.input_features or {}).items()
+            key: ft
+            for key, ft in (self.input_features or {}).items()
             if ft.type in (FeatureType.STATE, FeatureType.ENV)
         }
 

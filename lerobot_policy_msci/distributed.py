@@ -18,8 +18,9 @@ def process_rank() -> int:
     return dist.get_rank() if process_group_size() > 1 else 0
 
 
-def average_across_processes(g1: list[Tensor], g2: list[Tensor], losses: Tensor
-                             ) -> tuple[list[Tensor], list[Tensor], Tensor]:
+def average_across_processes(
+    g1: list[Tensor], g2: list[Tensor], losses: Tensor
+) -> tuple[list[Tensor], list[Tensor], Tensor]:
     """Average both gradients and the losses over the processes of ``torch.distributed`` (one all-reduce
     of a flat buffer); the identity when no process group is running."""
     if process_group_size() == 1:
@@ -30,10 +31,10 @@ def average_across_processes(g1: list[Tensor], g2: list[Tensor], losses: Tensor
     flat /= dist.get_world_size()
     out, offset = [], 0
     for t in tensors:
-        out.append(flat[offset:offset + t.numel()].view_as(t).to(t.dtype))
+        out.append(flat[offset : offset + t.numel()].view_as(t).to(t.dtype))
         offset += t.numel()
     n = len(g1)
-    return out[:n], out[n:2 * n], out[-1]
+    return out[:n], out[n : 2 * n], out[-1]
 
 
 def on_any_process(flag: bool, device: torch.device) -> bool:

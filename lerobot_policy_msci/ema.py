@@ -21,7 +21,7 @@ def ema_decay(updates_done: int, power: float, max_decay: float) -> float:
     """The decay of the update that follows ``updates_done`` earlier ones."""
     if updates_done <= 1:
         return 0.0
-    return min(1.0 - updates_done ** -power, max_decay)
+    return min(1.0 - updates_done**-power, max_decay)
 
 
 class WeightAverage(nn.Module):

@@ -45,7 +45,9 @@ class SpatialSoftmax(nn.Module):
 def make_resnet18_trunk(use_group_norm: bool, pretrained_weights_path: str | None) -> nn.Module:
     """ResNet-18 without its pooling and classifier: (B, 3, H, W) -> (B, 512, H/32, W/32)."""
     if use_group_norm and pretrained_weights_path:
-        raise ValueError("pretrained ResNet-18 weights were trained with BatchNorm: set use_group_norm=False to load them")
+        raise ValueError(
+            "pretrained ResNet-18 weights were trained with BatchNorm: set use_group_norm=False to load them"
+        )
     norm_layer = (lambda channels: nn.GroupNorm(channels // 16, channels)) if use_group_norm else None
     resnet = torchvision.models.resnet18(weights=None, norm_layer=norm_layer)
     if pretrained_weights_path:
@@ -64,9 +66,17 @@ class ImageEncoder(nn.Module):
     it, so that the feature map keeps a few cells for the keypoints instead of collapsing to one.
     """
 
-    def __init__(self, in_channels: int, token_dim: int, num_keypoints: int, use_group_norm: bool,
-                 pretrained_weights_path: str | None, crop_shape: tuple[int, int] | None, crop_is_random: bool,
-                 min_size: int = 0):
+    def __init__(
+        self,
+        in_channels: int,
+        token_dim: int,
+        num_keypoints: int,
+        use_group_norm: bool,
+        pretrained_weights_path: str | None,
+        crop_shape: tuple[int, int] | None,
+        crop_is_random: bool,
+        min_size: int = 0,
+    ):
         super().__init__()
         self.in_channels = in_channels
         self.trunk = make_resnet18_trunk(use_group_norm, pretrained_weights_path)
@@ -113,11 +123,23 @@ class ObservationEncoder(nn.Module):
             to it before their ResNet-18 (see ``ImageEncoder``); GelSight-sized frames are left as they are.
     """
 
-    def __init__(self, state_dims: Mapping[str, int], image_shapes: Mapping[str, tuple[int, int, int]],
-                 image_modalities: Mapping[str, str], n_obs_steps: int, token_dim: int, num_layers: int,
-                 num_heads: int, num_keypoints: int = 32, use_group_norm: bool = True,
-                 pretrained_weights_path: str | None = None, crop_shape: tuple[int, int] | None = None,
-                 crop_is_random: bool = True, dropout: float = 0.0, tactile_min_size: int = 64):
+    def __init__(
+        self,
+        state_dims: Mapping[str, int],
+        image_shapes: Mapping[str, tuple[int, int, int]],
+        image_modalities: Mapping[str, str],
+        n_obs_steps: int,
+        token_dim: int,
+        num_layers: int,
+        num_heads: int,
+        num_keypoints: int = 32,
+        use_group_norm: bool = True,
+        pretrained_weights_path: str | None = None,
+        crop_shape: tuple[int, int] | None = None,
+        crop_is_random: bool = True,
+        dropout: float = 0.0,
+        tactile_min_size: int = 64,
+    ):
         super().__init__()
         if not state_dims and not image_shapes:
             raise ValueError("ObservationEncoder needs at least one state or image input")
@@ -131,18 +153,24 @@ class ObservationEncoder(nn.Module):
             by_module_key.setdefault(_module_key(key), []).append(key)
         collisions = [keys for keys in by_module_key.values() if len(keys) > 1]
         if collisions:
-            raise ValueError(f"observation features {collisions[0]} would share one encoder (their names differ "
-                             "only by '.' against '__'); rename one with --rename_map")
+            raise ValueError(
+                f"observation features {collisions[0]} would share one encoder (their names differ "
+                "only by '.' against '__'); rename one with --rename_map"
+            )
         self.state_keys = list(state_dims)
         self.image_keys = list(image_shapes)
         self.image_shapes = {key: tuple(shape) for key, shape in image_shapes.items()}
         self.image_modalities = dict(image_modalities)
         self.n_obs_steps = n_obs_steps
 
-        self.state_mlps = nn.ModuleDict({
-            _module_key(key): nn.Sequential(nn.Linear(dim, token_dim), nn.SiLU(), nn.Linear(token_dim, token_dim))
-            for key, dim in state_dims.items()
-        })
+        self.state_mlps = nn.ModuleDict(
+            {
+                _module_key(key): nn.Sequential(
+                    nn.Linear(dim, token_dim), nn.SiLU(), nn.Linear(token_dim, token_dim)
+                )
+                for key, dim in state_dims.items()
+            }
+        )
         modalities = sorted(set(self.image_modalities.values()))
         channels = {}
         for key, modality in self.image_modalities.items():
@@ -152,18 +180,34 @@ class ObservationEncoder(nn.Module):
                     f"images of modality {modality!r} share a ResNet-18 and must have the same channel count: "
                     f"{key} has {c}, another has {channels[modality]}"
                 )
-        self.image_encoders = nn.ModuleDict({
-            modality: ImageEncoder(channels[modality], token_dim, num_keypoints, use_group_norm,
-                                   pretrained_weights_path, crop_shape if modality == "vision" else None,
-                                   crop_is_random, tactile_min_size if modality == "tactile" else 0)
-            for modality in modalities
-        })
+        self.image_encoders = nn.ModuleDict(
+            {
+                modality: ImageEncoder(
+                    channels[modality],
+                    token_dim,
+                    num_keypoints,
+                    use_group_norm,
+                    pretrained_weights_path,
+                    crop_shape if modality == "vision" else None,
+                    crop_is_random,
+                    tactile_min_size if modality == "tactile" else 0,
+                )
+                for modality in modalities
+            }
+        )
         num_sources = len(self.state_keys) + len(self.image_keys)
         self.source_embed = nn.Parameter(torch.randn(num_sources, token_dim) * 0.02)
         self.step_embed = nn.Parameter(torch.randn(n_obs_steps, token_dim) * 0.02)
         self.readout = nn.Parameter(torch.randn(1, 1, token_dim) * 0.02)
-        layer = nn.TransformerEncoderLayer(token_dim, num_heads, dim_feedforward=4 * token_dim, dropout=dropout,
-                                           activation="gelu", batch_first=True, norm_first=True)
+        layer = nn.TransformerEncoderLayer(
+            token_dim,
+            num_heads,
+            dim_feedforward=4 * token_dim,
+            dropout=dropout,
+            activation="gelu",
+            batch_first=True,
+            norm_first=True,
+        )
         self.fusion = nn.TransformerEncoder(layer, num_layers, enable_nested_tensor=False)
         self.final_norm = nn.LayerNorm(token_dim)
         self.output_dim = token_dim
@@ -184,8 +228,10 @@ class ObservationEncoder(nn.Module):
             x = observations[key]
             _check_obs_shape(key, x, self.n_obs_steps, 5)
             if tuple(x.shape[2:]) != self.image_shapes[key]:
-                raise ValueError(f"{key}: expected images of shape (C, H, W) = {self.image_shapes[key]}, "
-                                 f"got {tuple(x.shape[2:])}")
+                raise ValueError(
+                    f"{key}: expected images of shape (C, H, W) = {self.image_shapes[key]}, "
+                    f"got {tuple(x.shape[2:])}"
+                )
             b, s = x.shape[:2]
             features = self.image_encoders[self.image_modalities[key]](x.flatten(0, 1))
             tokens.append(features.reshape(b, s, -1))
@@ -204,5 +250,7 @@ def _module_key(feature_key: str) -> str:
 def _check_obs_shape(key: str, x: Tensor, n_obs_steps: int, ndim: int) -> None:
     if x.dim() != ndim or x.shape[1] != n_obs_steps:
         kind = "(B, n_obs_steps, dim)" if ndim == 3 else "(B, n_obs_steps, C, H, W)"
-        raise ValueError(f"{key}: expected a tensor of shape {kind} with n_obs_steps={n_obs_steps}, "
-                         f"got shape {tuple(x.shape)}")
+        raise ValueError(
+            f"{key}: expected a tensor of shape {kind} with n_obs_steps={n_obs_steps}, "
+            f"got shape {tuple(x.shape)}"
+        )

@@ -51,10 +51,14 @@ DEFAULT_LOGIT_STD = 1.0
 ADAPTIVE_WEIGHT_EPS = 1e-3
 
 
-def sample_meanflow_times(batch_size: int, instantaneous_fraction: float = DEFAULT_INSTANTANEOUS_FRACTION,
-                          generator: torch.Generator | None = None, device: torch.device | str = "cpu",
-                          logit_mean: float = DEFAULT_LOGIT_MEAN,
-                          logit_std: float = DEFAULT_LOGIT_STD) -> tuple[Tensor, Tensor]:
+def sample_meanflow_times(
+    batch_size: int,
+    instantaneous_fraction: float = DEFAULT_INSTANTANEOUS_FRACTION,
+    generator: torch.Generator | None = None,
+    device: torch.device | str = "cpu",
+    logit_mean: float = DEFAULT_LOGIT_MEAN,
+    logit_std: float = DEFAULT_LOGIT_STD,
+) -> tuple[Tensor, Tensor]:
     """Sample the start time t and step size d of a batch, with t ∈ (0, 1) and d ∈ [0, 1 − t].
 
     Two times are drawn from a logit-normal distribution, t is the earlier and t + d the later;
@@ -73,8 +77,9 @@ def sample_meanflow_times(batch_size: int, instantaneous_fraction: float = DEFAU
     return t.to(device), d.to(device)
 
 
-def velocity_and_total_derivative(velocity_fn: VelocityFn, x_t: Tensor, t: Tensor, d: Tensor,
-                                  v: Tensor) -> tuple[Tensor, Tensor]:
+def velocity_and_total_derivative(
+    velocity_fn: VelocityFn, x_t: Tensor, t: Tensor, d: Tensor, v: Tensor
+) -> tuple[Tensor, Tensor]:
     """u(x_t, t, d) and its derivative du/dt along the trajectory with the end point t + d held
     fixed, ∂_x u·v + ∂_t u − ∂_d u, from one forward-mode pass.
 
@@ -99,8 +104,9 @@ def meanflow_target(velocity_fn: VelocityFn, x_t: Tensor, t: Tensor, d: Tensor, 
     return _stopped_target(v, d, du_dt)
 
 
-def meanflow_loss(velocity_fn: VelocityFn, x0: Tensor, x1: Tensor, t: Tensor, d: Tensor,
-                  adaptive_weight_power: float = 0.0) -> Tensor:
+def meanflow_loss(
+    velocity_fn: VelocityFn, x0: Tensor, x1: Tensor, t: Tensor, d: Tensor, adaptive_weight_power: float = 0.0
+) -> Tensor:
     """Mean squared error of u(x_t, t, d) against the stop-gradient MeanFlow target.
 
     ``adaptive_weight_power`` p > 0 weights each sample's error e by sg(1/(e + c)^p), the

@@ -15,21 +15,20 @@ from collections import deque
 
 import torch
 from huggingface_hub import ModelCard
-from safetensors import SafetensorError
-from safetensors.torch import load_file as load_safetensors_file
-from torch import Tensor, nn
-
 from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.rtc.modeling_rtc import RTCProcessor
 from lerobot.policies.utils import populate_queues
-from lerobot.utils.device_utils import resolve_safetensors_device
 from lerobot.utils.constants import ACTION, OBS_PREFIX
+from lerobot.utils.device_utils import resolve_safetensors_device
+from safetensors import SafetensorError
+from safetensors.torch import load_file as load_safetensors_file
+from torch import Tensor, nn
 
 from .aga import AdaptiveGradientAllocation
-from .distributed import on_any_process, process_rank
 from .codebook import GaussianCodebook
 from .configuration_msci import MsciConfig
+from .distributed import on_any_process, process_rank
 from .ema import WeightAverage
 from .encoders import ObservationEncoder
 from .objectives import make_objective
@@ -67,12 +66,22 @@ class MsciPolicy(PreTrainedPolicy):
         self.config = config
         self.model = MsciModel(config)
         # The moving average of the weights that inference uses; training updates the online model.
-        self.ema = (WeightAverage(self.model, config.ema_weights_power, config.ema_weights_max_decay)
-                    if config.use_ema_weights else None)
+        self.ema = (
+            WeightAverage(self.model, config.ema_weights_power, config.ema_weights_max_decay)
+            if config.use_ema_weights
+            else None
+        )
         self.aga = (
-            AdaptiveGradientAllocation(config.aga_c_init, config.aga_gamma, config.aga_beta, config.aga_n_start,
-                                       config.aga_gradient_mode, config.aga_keep_gradient_scale)
-            if config.use_aga else None
+            AdaptiveGradientAllocation(
+                config.aga_c_init,
+                config.aga_gamma,
+                config.aga_beta,
+                config.aga_n_start,
+                config.aga_gradient_mode,
+                config.aga_keep_gradient_scale,
+            )
+            if config.use_aga
+            else None
         )
         # Counts training forward passes; drives the consistency step-count schedule and is saved
         # with the weights so that a resumed run continues the schedule.
@@ -87,36 +96,51 @@ class MsciPolicy(PreTrainedPolicy):
         self._skipped_batches = 0
         self.temporal_ensembler = (
             ACTTemporalEnsembler(config.temporal_ensemble_coeff, config.horizon - config.n_obs_steps + 1)
-            if config.temporal_ensemble_coeff is not None else None
+            if config.temporal_ensemble_coeff is not None
+            else None
         )
         self.rtc_processor: RTCProcessor | None = None
         self.init_rtc_processor()
         self.reset()
 
     @classmethod
-    def _load_as_safetensor(cls, model: "MsciPolicy", model_file: str, map_location: str, strict: bool) -> "MsciPolicy":
+    def _load_as_safetensor(
+        cls, model: MsciPolicy, model_file: str, map_location: str, strict: bool
+    ) -> MsciPolicy:
         """Load weights strictly: a checkpoint that lacks a tensor or has extra ones is refused, because
         LeRobot's default (strict=False) would leave those weights at their random initial values."""
         try:
             state = load_safetensors_file(model_file, device=resolve_safetensors_device(map_location))
         except (SafetensorError, OSError) as error:
-            raise ValueError(f"{model_file} is not a readable safetensors file (truncated or corrupted?): {error}") from error
+            raise ValueError(
+                f"{model_file} is not a readable safetensors file (truncated or corrupted?): {error}"
+            ) from error
         expected = model.state_dict()
         if not model.config.use_ema_weights and any(key.startswith("ema.") for key in state):
             # A moving-average checkpoint loaded with --policy.use_ema_weights=false acts with its online weights.
-            logger.info("%s: use_ema_weights=false, so the moving average of the weights is left out", model_file)
+            logger.info(
+                "%s: use_ema_weights=false, so the moving average of the weights is left out", model_file
+            )
             state = {key: value for key, value in state.items() if not key.startswith("ema.")}
         missing = sorted(set(expected) - set(state))
         unexpected = sorted(set(state) - set(expected))
         if missing and all(key.startswith("ema.") for key in missing):
-            raise ValueError(f"{model_file} has no moving-average weights, but this configuration asks for them "
-                             "(use_ema_weights=True): load it with --policy.use_ema_weights=false (a checkpoint "
-                             "trained without the average, or by a plugin version without it)")
+            raise ValueError(
+                f"{model_file} has no moving-average weights, but this configuration asks for them "
+                "(use_ema_weights=True): load it with --policy.use_ema_weights=false (a checkpoint "
+                "trained without the average, or by a plugin version without it)"
+            )
         if missing or unexpected:
-            raise ValueError(f"{model_file} does not match this msci configuration: missing tensors {missing[:10]}"
-                             f"{' ...' if len(missing) > 10 else ''}, unexpected tensors {unexpected[:10]}"
-                             f"{' ...' if len(unexpected) > 10 else ''}")
-        wrong = [(k, tuple(state[k].shape), tuple(v.shape)) for k, v in expected.items() if state[k].shape != v.shape]
+            raise ValueError(
+                f"{model_file} does not match this msci configuration: missing tensors {missing[:10]}"
+                f"{' ...' if len(missing) > 10 else ''}, unexpected tensors {unexpected[:10]}"
+                f"{' ...' if len(unexpected) > 10 else ''}"
+            )
+        wrong = [
+            (k, tuple(state[k].shape), tuple(v.shape))
+            for k, v in expected.items()
+            if state[k].shape != v.shape
+        ]
         if wrong:
             key, got, want = wrong[0]
             raise ValueError(f"{model_file}: tensor {key} has shape {got}, the configuration expects {want}")
@@ -167,15 +191,23 @@ class MsciPolicy(PreTrainedPolicy):
         # a weight above N overshoots them (LeRobot's default of 10 suits pi0's 10 steps, not one step).
         steps = self.config.num_inference_steps
         if rtc.max_guidance_weight > steps:
-            logger.info("msci RTC: max_guidance_weight %s lowered to num_inference_steps=%d", rtc.max_guidance_weight,
-                        steps)
+            logger.info(
+                "msci RTC: max_guidance_weight %s lowered to num_inference_steps=%d",
+                rtc.max_guidance_weight,
+                steps,
+            )
             rtc = dataclasses.replace(rtc, max_guidance_weight=float(steps))
         self.rtc_processor = RTCProcessor(rtc)
 
     @torch.no_grad()
-    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None,
-                             inference_delay: int | None = None, prev_chunk_left_over: Tensor | None = None,
-                             execution_horizon: int | None = None) -> Tensor:
+    def predict_action_chunk(
+        self,
+        batch: dict[str, Tensor],
+        noise: Tensor | None = None,
+        inference_delay: int | None = None,
+        prev_chunk_left_over: Tensor | None = None,
+        execution_horizon: int | None = None,
+    ) -> Tensor:
         """Actions starting at the current observation: (B, n_action_steps, action_dim), or under Real-Time
         Chunking the whole rest of the chunk, its first actions guided toward ``prev_chunk_left_over`` (the
         previous chunk's unexecuted normalized actions; ``inference_delay`` of them execute while this one is
@@ -195,8 +227,9 @@ class MsciPolicy(PreTrainedPolicy):
         guidance = self._rtc_guidance(prev_chunk_left_over, inference_delay or 0, execution_horizon)
         return self._chunk(observations, noise, self.config.horizon, guidance)
 
-    def _rtc_guidance(self, prev_chunk_left_over: Tensor | None, inference_delay: int,
-                      execution_horizon: int | None):
+    def _rtc_guidance(
+        self, prev_chunk_left_over: Tensor | None, inference_delay: int, execution_horizon: int | None
+    ):
         """Wrap a velocity function in LeRobot's RTC guidance, which runs time the other way (noise at 1,
         velocity toward the noise), over the actions from the current step on."""
         start = self.config.n_obs_steps - 1
@@ -211,10 +244,18 @@ class MsciPolicy(PreTrainedPolicy):
                     velocity["full"] = velocity_fn(torch.cat([past, future], dim=1), t, d)
                     return -velocity["full"][:, start:]
 
-                future = -processor.denoise_step(x[:, start:], prev_chunk_left_over, inference_delay,
-                                                 1.0 - float(t[0]), reversed_velocity, execution_horizon)
+                future = -processor.denoise_step(
+                    x[:, start:],
+                    prev_chunk_left_over,
+                    inference_delay,
+                    1.0 - float(t[0]),
+                    reversed_velocity,
+                    execution_horizon,
+                )
                 return torch.cat([velocity["full"][:, :start], future], dim=1)
+
             return guided
+
         return guide
 
     @torch.no_grad()
@@ -230,30 +271,42 @@ class MsciPolicy(PreTrainedPolicy):
         return self._queues[ACTION].popleft()
 
     @property
-    def inference_model(self) -> "MsciModel":
+    def inference_model(self) -> MsciModel:
         """The network that generates actions: the moving average of the weights when it is enabled."""
         return self.model if self.ema is None else self.ema.average
 
-    def _chunk(self, observations: dict[str, Tensor], noise: Tensor | None, length: int | None = None,
-               guidance=None) -> Tensor:
+    def _chunk(
+        self, observations: dict[str, Tensor], noise: Tensor | None, length: int | None = None, guidance=None
+    ) -> Tensor:
         """Up to ``length`` (default n_action_steps) actions from the current observation on."""
-        actions = self.inference_model.generate(observations, self.config.num_inference_steps, noise, guidance)
+        actions = self.inference_model.generate(
+            observations, self.config.num_inference_steps, noise, guidance
+        )
         if not torch.isfinite(actions).all():
-            raise ValueError(f"msci: the generated actions are not finite; {self._nonfinite_cause(observations)}")
+            raise ValueError(
+                f"msci: the generated actions are not finite; {self._nonfinite_cause(observations)}"
+            )
         start = self.config.n_obs_steps - 1
-        return actions[:, start:start + (length or self.config.n_action_steps)]
+        return actions[:, start : start + (length or self.config.n_action_steps)]
 
     def _nonfinite_cause(self, observations: dict[str, Tensor]) -> str:
         """Why a chunk came out NaN or inf: broken weights, or an observation far outside the training range."""
         prefix = "model." if self.ema is None else "ema.average."  # the names in model.safetensors
-        broken = [prefix + name for name, tensor in self.inference_model.state_dict().items()
-                  if tensor.is_floating_point() and not torch.isfinite(tensor).all()]
+        broken = [
+            prefix + name
+            for name, tensor in self.inference_model.state_dict().items()
+            if tensor.is_floating_point() and not torch.isfinite(tensor).all()
+        ]
         if broken:
-            return (f"the checkpoint's weights are: {len(broken)} tensor(s) hold NaN or inf, e.g. {broken[:5]}. "
-                    "Use an earlier checkpoint")
+            return (
+                f"the checkpoint's weights are: {len(broken)} tensor(s) hold NaN or inf, e.g. {broken[:5]}. "
+                "Use an earlier checkpoint"
+            )
         key, x = max(observations.items(), key=lambda item: float(item[1].abs().max()))
-        return (f"the weights are finite; the largest normalized observation is {float(x.abs().max()):.3g}, in {key} "
-                "(the training data's are of order 1 after normalization). Check that sensor and its units")
+        return (
+            f"the weights are finite; the largest normalized observation is {float(x.abs().max()):.3g}, in {key} "
+            "(the training data's are of order 1 after normalization). Check that sensor and its units"
+        )
 
     def _is_single_frame(self, batch: dict[str, Tensor]) -> bool:
         self._check_keys(batch, allow_extra=False)
@@ -267,8 +320,10 @@ class MsciPolicy(PreTrainedPolicy):
             x = batch[key]
             expected = self._feature_shape(key)
             if x.dim() != len(expected) + 1 or tuple(x.shape[1:]) != expected:
-                raise ValueError(f"{key}: expected one frame per batch item, shape (B, {', '.join(map(str, expected))}),"
-                                 f" got {tuple(x.shape)}")
+                raise ValueError(
+                    f"{key}: expected one frame per batch item, shape (B, {', '.join(map(str, expected))}),"
+                    f" got {tuple(x.shape)}"
+                )
             if not torch.isfinite(x).all():
                 raise ValueError(f"{key}: observation contains NaN or inf")
             frames[key] = x
@@ -291,8 +346,10 @@ class MsciPolicy(PreTrainedPolicy):
             if self.config.n_obs_steps == 1 and x.dim() == n_feature_dims + 1:
                 x = x.unsqueeze(1)
             if x.dim() != n_feature_dims + 2 or x.shape[1] != self.config.n_obs_steps:
-                raise ValueError(f"{key}: expected shape (B, n_obs_steps={self.config.n_obs_steps}, "
-                                 f"{', '.join(map(str, self._feature_shape(key)))}), got {tuple(x.shape)}")
+                raise ValueError(
+                    f"{key}: expected shape (B, n_obs_steps={self.config.n_obs_steps}, "
+                    f"{', '.join(map(str, self._feature_shape(key)))}), got {tuple(x.shape)}"
+                )
             observations[key] = x
         return observations
 
@@ -324,19 +381,26 @@ class MsciPolicy(PreTrainedPolicy):
             actions = actions.unsqueeze(-1)  # LeRobot's datasets return a size-1 action as (B, horizon)
         expected = (self.config.horizon, self.config.action_feature.shape[0])
         if actions.dim() != 3 or tuple(actions.shape[1:]) != expected:
-            raise ValueError(f"action: expected shape (B, horizon, action_dim) = (B, {expected[0]}, {expected[1]}), "
-                             f"got {tuple(actions.shape)}")
+            raise ValueError(
+                f"action: expected shape (B, horizon, action_dim) = (B, {expected[0]}, {expected[1]}), "
+                f"got {tuple(actions.shape)}"
+            )
         action_is_pad = batch.get(ACTION_IS_PAD) if self.config.do_mask_loss_for_padding else None
         if self.config.do_mask_loss_for_padding and action_is_pad is None:
             raise KeyError("msci: do_mask_loss_for_padding=True needs 'action_is_pad' in the batch")
         training = torch.is_grad_enabled() and self.training
         if training:
             self._training_batches += 1
-        nonfinite = [key for key, x in {**observations, ACTION: actions}.items() if not torch.isfinite(x).all()]
+        nonfinite = [
+            key for key, x in {**observations, ACTION: actions}.items() if not torch.isfinite(x).all()
+        ]
         # Every process must take the same path, or the others would wait forever in AGA's all-reduce.
         if on_any_process(bool(nonfinite), actions.device):
-            return self._nonfinite_batch(f"features {nonfinite} of the training batch contain NaN or inf"
-                                         if nonfinite else "another process's training batch contains NaN or inf")
+            return self._nonfinite_batch(
+                f"features {nonfinite} of the training batch contain NaN or inf"
+                if nonfinite
+                else "another process's training batch contains NaN or inf"
+            )
 
         repeats = -(-self.model.objective.min_batch_size // actions.shape[0])
         if repeats > 1:
@@ -344,8 +408,9 @@ class MsciPolicy(PreTrainedPolicy):
             observations = {key: x.repeat_interleave(repeats, dim=0) for key, x in observations.items()}
             actions = actions.repeat_interleave(repeats, dim=0)
             action_is_pad = None if action_is_pad is None else action_is_pad.repeat_interleave(repeats, dim=0)
-        losses, extra = self.model.compute_losses(observations, actions, int(self.training_step), action_is_pad,
-                                                  self._training_generator())
+        losses, extra = self.model.compute_losses(
+            observations, actions, int(self.training_step), action_is_pad, self._training_generator()
+        )
         if on_any_process(not all(bool(torch.isfinite(value)) for value in losses.values()), actions.device):
             values = ", ".join(f"{name}={value.item()}" for name, value in losses.items())
             return self._nonfinite_batch(f"the losses are not finite on at least one process (here {values})")
@@ -361,8 +426,11 @@ class MsciPolicy(PreTrainedPolicy):
 
     def _training_generator(self) -> torch.Generator:
         """A CPU generator for this step's noise, distinct per step and per process."""
-        mixed = (int(self.noise_seed) * 6364136223846793005 + int(self.training_step) * 1442695040888963407
-                 + process_rank()) % 2**63
+        mixed = (
+            int(self.noise_seed) * 6364136223846793005
+            + int(self.training_step) * 1442695040888963407
+            + process_rank()
+        ) % 2**63
         return torch.Generator().manual_seed(mixed)
 
     def _nonfinite_batch(self, problem: str) -> tuple[Tensor, dict]:
@@ -371,10 +439,14 @@ class MsciPolicy(PreTrainedPolicy):
         if self.config.on_nonfinite_batch == "raise":
             raise ValueError(f"msci: {problem}. Set --policy.on_nonfinite_batch=skip to skip such batches.")
         self._skipped_batches += 1
-        if self._skipped_batches > max(SKIPS_ALLOWED_ANYWAY, MAX_SKIPPED_BATCH_SHARE * self._training_batches):
-            raise ValueError(f"msci: {self._skipped_batches} of {self._training_batches} training batches were "
-                             f"skipped (latest: {problem}); more than {MAX_SKIPPED_BATCH_SHARE:.0%} means the "
-                             "dataset or its normalization statistics are broken, not one batch")
+        if self._skipped_batches > max(
+            SKIPS_ALLOWED_ANYWAY, MAX_SKIPPED_BATCH_SHARE * self._training_batches
+        ):
+            raise ValueError(
+                f"msci: {self._skipped_batches} of {self._training_batches} training batches were "
+                f"skipped (latest: {problem}); more than {MAX_SKIPPED_BATCH_SHARE:.0%} means the "
+                "dataset or its normalization statistics are broken, not one batch"
+            )
         params = self.trainable_parameters()
         # Zero gradients for every parameter; LeRobot's loop still calls optimizer.step().
         zero = sum((p * 0.0).sum() for p in params)
@@ -390,8 +462,15 @@ class MsciPolicy(PreTrainedPolicy):
 
     # ----------------------------------------------------------------------------- hub
 
-    def generate_model_card(self, dataset_repo_id: str, model_type: str, license: str | None, tags: list[str] | None,
-                            cfg=None, dataset_meta=None) -> ModelCard:
+    def generate_model_card(
+        self,
+        dataset_repo_id: str,
+        model_type: str,
+        license: str | None,
+        tags: list[str] | None,
+        cfg=None,
+        dataset_meta=None,
+    ) -> ModelCard:
         """A card that tells readers to install the plugin; LeRobot's generic card does not."""
         return ModelCard(msci_model_card(self, dataset_repo_id, license, tags, cfg, dataset_meta))
 
@@ -406,8 +485,10 @@ class MsciModel(nn.Module):
         self.obs_encoder = ObservationEncoder(
             state_dims={key: ft.shape[0] for key, ft in config.state_features.items()},
             image_shapes={key: tuple(ft.shape) for key, ft in config.image_features.items()},
-            image_modalities={key: "tactile" if key in config.tactile_features else "vision"
-                              for key in config.image_features},
+            image_modalities={
+                key: "tactile" if key in config.tactile_features else "vision"
+                for key in config.image_features
+            },
             n_obs_steps=config.n_obs_steps,
             token_dim=config.obs_token_dim,
             num_layers=config.fusion_num_layers,
@@ -420,12 +501,22 @@ class MsciModel(nn.Module):
             dropout=config.dropout,
             tactile_min_size=config.tactile_min_size,
         )
-        self.velocity = UDiT1d(action_dim, self.obs_encoder.output_dim, config.hidden_dim, config.num_heads,
-                               config.num_encoder_layers, config.mlp_ratio, config.dropout, config.actions_per_token)
+        self.velocity = UDiT1d(
+            action_dim,
+            self.obs_encoder.output_dim,
+            config.hidden_dim,
+            config.num_heads,
+            config.num_encoder_layers,
+            config.mlp_ratio,
+            config.dropout,
+            config.actions_per_token,
+        )
         self.ema_velocity = None
         if config.use_ema_targets:
             self.ema_velocity = copy.deepcopy(self.velocity).requires_grad_(False)
-        self.codebook = GaussianCodebook(config.codebook_size, (config.horizon, action_dim), config.codebook_seed)
+        self.codebook = GaussianCodebook(
+            config.codebook_size, (config.horizon, action_dim), config.codebook_seed
+        )
         self.objective = make_objective(config)
 
     @property
@@ -438,8 +529,9 @@ class MsciModel(nn.Module):
         for ema, online in zip(self.ema_velocity.parameters(), self.velocity.parameters(), strict=True):
             ema.lerp_(online, 1.0 - decay)
 
-    def generate(self, observations: dict[str, Tensor], num_steps: int, noise: Tensor | None = None,
-                 guidance=None) -> Tensor:
+    def generate(
+        self, observations: dict[str, Tensor], num_steps: int, noise: Tensor | None = None, guidance=None
+    ) -> Tensor:
         """Sample (B, horizon, action_dim) normalized actions in ``num_steps`` Euler steps; ``guidance`` wraps
         the sampler's velocity function (Real-Time Chunking)."""
         cond = self.obs_encoder(observations)
@@ -454,9 +546,14 @@ class MsciModel(nn.Module):
             velocity_fn = guidance(velocity_fn)
         return euler_sample(velocity_fn, noise.to(cond.dtype), num_steps)
 
-    def compute_losses(self, observations: dict[str, Tensor], actions: Tensor, training_step: int,
-                       action_is_pad: Tensor | None, generator: torch.Generator | None = None
-                       ) -> tuple[dict[str, Tensor], dict[str, float]]:
+    def compute_losses(
+        self,
+        observations: dict[str, Tensor],
+        actions: Tensor,
+        training_step: int,
+        action_is_pad: Tensor | None,
+        generator: torch.Generator | None = None,
+    ) -> tuple[dict[str, Tensor], dict[str, float]]:
         """The named training losses of the objective, and extra values to log. All noise is drawn from
         ``generator`` (a CPU generator) when one is given."""
         valid = None if action_is_pad is None else (~action_is_pad).to(actions.dtype)[..., None]
@@ -471,8 +568,14 @@ def _with_feature_dim(x: Tensor, shape: tuple[int, ...]) -> Tensor:
     return x
 
 
-def msci_model_card(policy: MsciPolicy, dataset_repo_id: str | None, license: str | None, tags: list[str] | None,
-                    cfg=None, dataset_meta=None) -> str:
+def msci_model_card(
+    policy: MsciPolicy,
+    dataset_repo_id: str | None,
+    license: str | None,
+    tags: list[str] | None,
+    cfg=None,
+    dataset_meta=None,
+) -> str:
     """The README.md of a pushed msci policy."""
     from . import __version__
 
@@ -480,21 +583,51 @@ def msci_model_card(policy: MsciPolicy, dataset_repo_id: str | None, license: st
     repo_id = config.repo_id or "<user>/<policy>"
     all_tags = sorted(set(tags or []) | {"robotics", "lerobot", "msci", "lerobot_policy_msci"})
     n_params = sum(p.numel() for p in policy.parameters())
-    keys = ["training_objective", "n_obs_steps", "horizon", "n_action_steps", "num_inference_steps", "consistency_schedule",
-            "num_step_levels", "consistency_fraction", "consistency_loss_reduction", "ground_finest_teacher_step",
-            "use_aga", "aga_c_init", "aga_n_start", "aga_keep_gradient_scale", "codebook_size", "hidden_dim",
-            "num_encoder_layers", "actions_per_token", "use_ema_weights", "temporal_ensemble_coeff"]
+    keys = [
+        "training_objective",
+        "n_obs_steps",
+        "horizon",
+        "n_action_steps",
+        "num_inference_steps",
+        "consistency_schedule",
+        "num_step_levels",
+        "consistency_fraction",
+        "consistency_loss_reduction",
+        "ground_finest_teacher_step",
+        "use_aga",
+        "aga_c_init",
+        "aga_n_start",
+        "aga_keep_gradient_scale",
+        "codebook_size",
+        "hidden_dim",
+        "num_encoder_layers",
+        "actions_per_token",
+        "use_ema_weights",
+        "temporal_ensemble_coeff",
+    ]
     summary = json.dumps({k: getattr(config, k) for k in keys}, indent=2)
     training = "Training details were not recorded."
     if cfg is not None:
-        training = (f"- steps: {cfg.steps}\n- batch size: {cfg.batch_size}\n- seed: {cfg.seed}\n"
-                    f"- optimizer: {getattr(cfg.optimizer, 'type', None)}, lr {getattr(cfg.optimizer, 'lr', None)}")
+        training = (
+            f"- steps: {cfg.steps}\n- batch size: {cfg.batch_size}\n- seed: {cfg.seed}\n"
+            f"- optimizer: {getattr(cfg.optimizer, 'type', None)}, lr {getattr(cfg.optimizer, 'lr', None)}"
+        )
     dataset = f"`{dataset_repo_id}`" if dataset_repo_id else "unknown"
     if dataset_meta is not None:
         dataset += f" ({dataset_meta.total_episodes} episodes, {dataset_meta.total_frames} frames, {dataset_meta.fps} fps)"
-    aga = "off" if policy.aga is None else f"on, c = {float(policy.aga.c):.4f} after {int(policy.aga.step)} steps"
+    aga = (
+        "off"
+        if policy.aga is None
+        else f"on, c = {float(policy.aga.c):.4f} after {int(policy.aga.step)} steps"
+    )
     front_matter = "\n".join(
-        ["---", "library_name: lerobot", "pipeline_tag: robotics", f"license: {license or 'apache-2.0'}", "tags:"]
+        [
+            "---",
+            "library_name: lerobot",
+            "pipeline_tag: robotics",
+            f"license: {license or 'apache-2.0'}",
+            "tags:",
+        ]
         + [f"- {t}" for t in all_tags]
         + ([f"datasets: {dataset_repo_id}"] if dataset_repo_id else [])
         + ["---"]

@@ -54,8 +54,15 @@ class TrainingObjective:
     # The smallest batch ``losses`` accepts; the policy repeats a shorter one (an epoch's last batch).
     min_batch_size: ClassVar[int] = 1
 
-    def losses(self, nets: ActionFlowNets, cond: Tensor, actions: Tensor, valid: Tensor | None,
-               generator: torch.Generator | None, training_step: int) -> tuple[dict[str, Tensor], dict[str, float]]:
+    def losses(
+        self,
+        nets: ActionFlowNets,
+        cond: Tensor,
+        actions: Tensor,
+        valid: Tensor | None,
+        generator: torch.Generator | None,
+        training_step: int,
+    ) -> tuple[dict[str, Tensor], dict[str, float]]:
         """The named losses for (B, horizon, action_dim) ``actions`` under conditioning ``cond``, and extra
         values to log. ``valid`` (B, horizon, 1) masks padded actions; all noise comes from ``generator``."""
         raise NotImplementedError
@@ -91,8 +98,9 @@ class MeanFlow(TrainingObjective):
         # Codebook noise, as at inference: the one-step map is learned from the prior it is sampled from.
         x0 = nets.codebook.sample(actions.shape[0], generator).to(actions.dtype)
         t, d = sample_meanflow_times(actions.shape[0], generator=generator, device=actions.device)
-        loss = meanflow_loss(lambda x, tt, dd: nets.velocity(x, tt, dd, cond), x0, actions, t, d,
-                             self.adaptive_weight_power)
+        loss = meanflow_loss(
+            lambda x, tt, dd: nets.velocity(x, tt, dd, cond), x0, actions, t, d, self.adaptive_weight_power
+        )
         return {"loss_meanflow": loss}, {}
 
 
@@ -114,27 +122,32 @@ class MultiStepConsistency(TrainingObjective):
 
     def losses(self, nets, cond, actions, valid, generator, training_step):
         # Drawn first, so that the "random" schedule's draw precedes the noise's.
-        step_count = consistency_step_count(self.consistency_schedule, training_step,
-                                            self.consistency_schedule_steps, generator)
+        step_count = consistency_step_count(
+            self.consistency_schedule, training_step, self.consistency_schedule_steps, generator
+        )
         batch_size = actions.shape[0]
         n_consistency = consistency_batch_size(batch_size, self.consistency_fraction)
         n_flow = batch_size - n_consistency
         if n_flow < 1:
-            raise ValueError(f"msci training needs a batch of at least 2 samples (one for each loss), got {batch_size}")
+            raise ValueError(
+                f"msci training needs a batch of at least 2 samples (one for each loss), got {batch_size}"
+            )
 
         xt_flow, t_flow, target_flow = flow_matching_sample(actions[n_consistency:], generator)
 
         x1_mc = actions[:n_consistency]
         x0_mc = nets.codebook.sample(n_consistency, generator).to(x1_mc.dtype)
-        t_mc, d_mc = sample_consistency_times(n_consistency, step_count, self.num_step_levels, generator,
-                                              actions.device)
+        t_mc, d_mc = sample_consistency_times(
+            n_consistency, step_count, self.num_step_levels, generator, actions.device
+        )
         xt_mc = interpolate(x0_mc, x1_mc, t_mc)
         cond_mc = cond[:n_consistency]
         cond_teacher = cond_mc.detach()
         # The Euler steps have size d_mc; the step size the teacher is conditioned on is fixed per sample.
         d_teacher = teacher_step_size(d_mc, self.num_step_levels) if self.ground_finest_teacher_step else d_mc
-        targets = multi_step_targets(lambda x, t, d: nets.teacher(x, t, d_teacher, cond_teacher), xt_mc, t_mc, d_mc,
-                                     step_count)
+        targets = multi_step_targets(
+            lambda x, t, d: nets.teacher(x, t, d_teacher, cond_teacher), xt_mc, t_mc, d_mc, step_count
+        )
 
         # One student pass over the flow samples and every (sample, j) pair.
         n_levels = step_count - 1
@@ -149,7 +162,8 @@ class MultiStepConsistency(TrainingObjective):
 
         loss_fm = masked_mse(pred_flow, target_flow, None if valid is None else valid[n_consistency:])
         loss_mc = sum(
-            masked_mse(pred_mc[j], targets[j], None if valid is None else valid[:n_consistency]) for j in range(n_levels)
+            masked_mse(pred_mc[j], targets[j], None if valid is None else valid[:n_consistency])
+            for j in range(n_levels)
         )
         if self.consistency_loss_reduction == "mean":
             loss_mc = loss_mc / n_levels
@@ -171,8 +185,15 @@ def make_objective(config) -> TrainingObjective:
         return MeanFlow(config.meanflow_adaptive_weight_power)
     if config.training_objective == "msci":
         return MultiStepConsistency(
-            config.consistency_fraction, config.consistency_schedule, config.consistency_schedule_steps,
-            config.num_step_levels, config.ground_finest_teacher_step, config.consistency_loss_reduction,
-            config.weight_losses_by_batch_share)
-    raise ValueError(f"training_objective: expected one of 'msci', 'flow_matching', 'meanflow', "
-                     f"got {config.training_objective!r}")
+            config.consistency_fraction,
+            config.consistency_schedule,
+            config.consistency_schedule_steps,
+            config.num_step_levels,
+            config.ground_finest_teacher_step,
+            config.consistency_loss_reduction,
+            config.weight_losses_by_batch_share,
+        )
+    raise ValueError(
+        f"training_objective: expected one of 'msci', 'flow_matching', 'meanflow', "
+        f"got {config.training_objective!r}"
+    )

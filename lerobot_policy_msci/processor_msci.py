@@ -7,8 +7,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import Tensor
-
 from lerobot.configs import FeatureType, NormalizationMode, PipelineFeatureType, PolicyFeature
 from lerobot.processor import (
     ObservationProcessorStep,
@@ -18,6 +16,7 @@ from lerobot.processor import (
     ProcessorStepRegistry,
 )
 from lerobot.processor.factory import make_default_policy_processor_steps, make_policy_processor_pipelines
+from torch import Tensor
 
 from .configuration_msci import MsciConfig
 
@@ -49,8 +48,13 @@ def make_msci_pre_post_processors(
     steps = make_default_policy_processor_steps(config, dataset_stats, normalizer_device=config.device)
     check_observations = MsciObservationCheckStep(features=dict(config.input_features))
     return make_policy_processor_pipelines(
-        input_steps=[steps.rename_observations, check_observations, steps.add_batch_dim, steps.to_device,
-                     steps.normalize],
+        input_steps=[
+            steps.rename_observations,
+            check_observations,
+            steps.add_batch_dim,
+            steps.to_device,
+            steps.normalize,
+        ],
         output_steps=[steps.unnormalize, MsciFiniteActionStep(), steps.to_cpu],
     )
 
@@ -67,7 +71,9 @@ def check_stats_are_finite(config: MsciConfig, dataset_stats: dict[str, dict[str
             value = dataset_stats.get(key, {}).get(stat)
             if value is None:
                 continue
-            values = np.asarray(value.cpu() if isinstance(value, Tensor) else value, dtype=np.float64).reshape(-1)
+            values = np.asarray(
+                value.cpu() if isinstance(value, Tensor) else value, dtype=np.float64
+            ).reshape(-1)
             bad = np.flatnonzero(~np.isfinite(values))
             if bad.size:
                 raise ValueError(
@@ -92,9 +98,12 @@ class MsciObservationCheckStep(ObservationProcessorStep):
 
     def __post_init__(self):
         # Saved pipelines hold the features as JSON dicts.
-        self.features = {key: ft if isinstance(ft, PolicyFeature)
-                         else PolicyFeature(type=FeatureType(ft["type"]), shape=tuple(ft["shape"]))
-                         for key, ft in self.features.items()}
+        self.features = {
+            key: ft
+            if isinstance(ft, PolicyFeature)
+            else PolicyFeature(type=FeatureType(ft["type"]), shape=tuple(ft["shape"]))
+            for key, ft in self.features.items()
+        }
 
     def observation(self, observation: dict[str, Any]) -> dict[str, Any]:
         for key, feature in self.features.items():
@@ -103,10 +112,15 @@ class MsciObservationCheckStep(ObservationProcessorStep):
         return observation
 
     def get_config(self) -> dict[str, Any]:
-        return {"features": {key: {"type": ft.type.value, "shape": list(ft.shape)} for key, ft in self.features.items()}}
+        return {
+            "features": {
+                key: {"type": ft.type.value, "shape": list(ft.shape)} for key, ft in self.features.items()
+            }
+        }
 
-    def transform_features(self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
-                           ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
+    def transform_features(
+        self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
+    ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
         return features
 
 
@@ -118,17 +132,23 @@ def checked_observation(key: str, value: Any, feature: PolicyFeature) -> Tensor:
     shape = tuple(feature.shape)
     is_image = feature.type == FeatureType.VISUAL
     if is_image and not x.is_floating_point():
-        raise ValueError(f"{key}: expected a floating-point image in [0, 1] (channel-first, as LeRobot's "
-                         f"preprocess_observation gives), got dtype {x.dtype}")
+        raise ValueError(
+            f"{key}: expected a floating-point image in [0, 1] (channel-first, as LeRobot's "
+            f"preprocess_observation gives), got dtype {x.dtype}"
+        )
     if x.is_complex():
         raise ValueError(f"{key}: expected a real-valued tensor, got dtype {x.dtype}")
     size_one = shape == (1,) and x.dim() in (1, 2)
-    if not size_one and (x.dim() < len(shape) or x.dim() > len(shape) + 2 or tuple(x.shape[-len(shape):]) != shape):
+    if not size_one and (
+        x.dim() < len(shape) or x.dim() > len(shape) + 2 or tuple(x.shape[-len(shape) :]) != shape
+    ):
         hint = ""
         if is_image and x.dim() >= 3 and tuple(x.shape[-3:]) == (shape[1], shape[2], shape[0]):
             hint = " (this looks like a channel-last HWC image; LeRobot's policies take CHW)"
-        raise ValueError(f"{key}: expected shape {shape}, optionally with batch and observation-step dimensions "
-                         f"before it, got {tuple(x.shape)}{hint}")
+        raise ValueError(
+            f"{key}: expected shape {shape}, optionally with batch and observation-step dimensions "
+            f"before it, got {tuple(x.shape)}{hint}"
+        )
     return x.to(torch.float32)
 
 
@@ -139,11 +159,16 @@ class MsciFiniteActionStep(PolicyActionProcessorStep):
 
     def action(self, action: PolicyAction) -> PolicyAction:
         if not torch.isfinite(action).all():
-            dims = torch.nonzero(~torch.isfinite(action.reshape(-1, action.shape[-1])).any(0)).flatten().tolist()
-            raise ValueError(f"action: not finite after unnormalization at dimension(s) {dims}; the policy's "
-                             "output was finite, so the action statistics saved in policy_postprocessor are not")
+            dims = (
+                torch.nonzero(~torch.isfinite(action.reshape(-1, action.shape[-1])).any(0)).flatten().tolist()
+            )
+            raise ValueError(
+                f"action: not finite after unnormalization at dimension(s) {dims}; the policy's "
+                "output was finite, so the action statistics saved in policy_postprocessor are not"
+            )
         return action
 
-    def transform_features(self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
-                           ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
+    def transform_features(
+        self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
+    ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
         return features

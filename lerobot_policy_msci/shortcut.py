@@ -46,8 +46,9 @@ def _per_sample(scalar: Tensor, like: Tensor) -> Tensor:
     return scalar.reshape(-1, *([1] * (like.dim() - 1))).to(like.dtype)
 
 
-def consistency_step_count(schedule: str, step: int, schedule_steps: int,
-                           generator: torch.Generator | None = None) -> int:
+def consistency_step_count(
+    schedule: str, step: int, schedule_steps: int, generator: torch.Generator | None = None
+) -> int:
     """The step count k of the consistency targets at training step ``step``."""
     counts = CONSISTENCY_SCHEDULES[schedule]
     if schedule == RANDOM_SCHEDULE:
@@ -62,7 +63,9 @@ def interpolate(x0: Tensor, x1: Tensor, t: Tensor) -> Tensor:
     return (1.0 - tt) * x0 + tt * x1
 
 
-def flow_matching_sample(x1: Tensor, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor, Tensor]:
+def flow_matching_sample(
+    x1: Tensor, generator: torch.Generator | None = None
+) -> tuple[Tensor, Tensor, Tensor]:
     """A flow-matching training sample for data ``x1``: Gaussian noise x0 and t ~ U[0, 1) (drawn on the
     CPU ``generator``, then moved to x1's device), giving (x_t, t, the velocity target x1 − x0)."""
     x0 = torch.randn(x1.shape, generator=generator).to(x1.device, x1.dtype)
@@ -70,9 +73,13 @@ def flow_matching_sample(x1: Tensor, generator: torch.Generator | None = None) -
     return interpolate(x0, x1, t), t, x1 - x0
 
 
-def sample_consistency_times(batch_size: int, step_count: int, num_step_levels: int,
-                             generator: torch.Generator | None = None,
-                             device: torch.device | str = "cpu") -> tuple[Tensor, Tensor]:
+def sample_consistency_times(
+    batch_size: int,
+    step_count: int,
+    num_step_levels: int,
+    generator: torch.Generator | None = None,
+    device: torch.device | str = "cpu",
+) -> tuple[Tensor, Tensor]:
     """Sample the small step d and start time t for the consistency part of a batch.
 
     d = 2^-i, with i uniform over the levels whose k steps fit in [0, 1]
@@ -102,7 +109,7 @@ def teacher_step_size(d: Tensor, num_step_levels: int) -> Tensor:
     which grounds the chain of targets in the data, as the Shortcut model's reference code does (its
     finest level is the flow-matching level). The Euler steps themselves still have size d.
     """
-    return torch.where(d <= 2.0 ** -num_step_levels, torch.zeros_like(d), d)
+    return torch.where(d <= 2.0**-num_step_levels, torch.zeros_like(d), d)
 
 
 @torch.no_grad()

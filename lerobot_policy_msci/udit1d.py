@@ -39,13 +39,17 @@ class ScalarEmbedding(nn.Module):
     def __init__(self, hidden_dim: int, frequency_dim: int = 256):
         super().__init__()
         self.frequency_dim = frequency_dim
-        self.mlp = nn.Sequential(nn.Linear(frequency_dim, hidden_dim), nn.SiLU(), nn.Linear(hidden_dim, hidden_dim))
+        self.mlp = nn.Sequential(
+            nn.Linear(frequency_dim, hidden_dim), nn.SiLU(), nn.Linear(hidden_dim, hidden_dim)
+        )
 
     def forward(self, x: Tensor) -> Tensor:
         return self.mlp(sinusoidal_embedding(x, self.frequency_dim))
 
 
-def rotary_tables(length: int, head_dim: int, device: torch.device, base: float = 10000.0) -> tuple[Tensor, Tensor]:
+def rotary_tables(
+    length: int, head_dim: int, device: torch.device, base: float = 10000.0
+) -> tuple[Tensor, Tensor]:
     """cos and sin tables of shape (length, head_dim) for rotary position encoding."""
     inv_freq = 1.0 / (base ** (torch.arange(0, head_dim, 2, device=device, dtype=torch.float32) / head_dim))
     angles = torch.arange(length, device=device, dtype=torch.float32)[:, None] * inv_freq[None]
@@ -70,7 +74,9 @@ class RotarySelfAttention(nn.Module):
 
     def forward(self, x: Tensor, cos: Tensor, sin: Tensor) -> Tensor:
         b, length, width = x.shape
-        q, k, v = self.qkv(x).reshape(b, length, 3, self.num_heads, width // self.num_heads).permute(2, 0, 3, 1, 4)
+        q, k, v = (
+            self.qkv(x).reshape(b, length, 3, self.num_heads, width // self.num_heads).permute(2, 0, 3, 1, 4)
+        )
         q, k = apply_rotary(q, cos, sin), apply_rotary(k, cos, sin)
         out = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
         return self.proj(out.transpose(1, 2).reshape(b, length, width))
@@ -91,7 +97,10 @@ class DiTBlock(nn.Module):
         self.norm2 = nn.LayerNorm(hidden_dim, elementwise_affine=False, eps=1e-6)
         mlp_dim = int(hidden_dim * mlp_ratio)
         self.mlp = nn.Sequential(
-            nn.Linear(hidden_dim, mlp_dim), nn.GELU(approximate="tanh"), nn.Dropout(dropout), nn.Linear(mlp_dim, hidden_dim)
+            nn.Linear(hidden_dim, mlp_dim),
+            nn.GELU(approximate="tanh"),
+            nn.Dropout(dropout),
+            nn.Linear(mlp_dim, hidden_dim),
         )
         self.ada_ln = nn.Sequential(nn.SiLU(), nn.Linear(hidden_dim, 6 * hidden_dim))
         nn.init.zeros_(self.ada_ln[-1].weight)
@@ -108,8 +117,9 @@ def check_udit1d_sizes(hidden_dim: int, num_heads: int, actions_per_token: int) 
     if actions_per_token < 1:
         raise ValueError(f"actions_per_token must be >= 1, got {actions_per_token}")
     if num_heads < 1 or hidden_dim % num_heads or (hidden_dim // num_heads) % 2:
-        raise ValueError(f"hidden_dim={hidden_dim} must split over num_heads={num_heads} into heads of an even "
-                         "size (RoPE)")
+        raise ValueError(
+            f"hidden_dim={hidden_dim} must split over num_heads={num_heads} into heads of an even size (RoPE)"
+        )
 
 
 class UDiT1d(nn.Module):
@@ -121,9 +131,17 @@ class UDiT1d(nn.Module):
     of every block by about p.
     """
 
-    def __init__(self, action_dim: int, cond_dim: int, hidden_dim: int = 256, num_heads: int = 8,
-                 num_encoder_layers: int = 3, mlp_ratio: float = 4.0, dropout: float = 0.0,
-                 actions_per_token: int = 1):
+    def __init__(
+        self,
+        action_dim: int,
+        cond_dim: int,
+        hidden_dim: int = 256,
+        num_heads: int = 8,
+        num_encoder_layers: int = 3,
+        mlp_ratio: float = 4.0,
+        dropout: float = 0.0,
+        actions_per_token: int = 1,
+    ):
         super().__init__()
         check_udit1d_sizes(hidden_dim, num_heads, actions_per_token)
         self.action_dim = action_dim
@@ -132,7 +150,9 @@ class UDiT1d(nn.Module):
         self.input_proj = nn.Linear(action_dim * actions_per_token, hidden_dim)
         self.time_embed = ScalarEmbedding(hidden_dim)
         self.step_size_embed = ScalarEmbedding(hidden_dim)
-        self.cond_proj = nn.Sequential(nn.Linear(cond_dim, hidden_dim), nn.SiLU(), nn.Linear(hidden_dim, hidden_dim))
+        self.cond_proj = nn.Sequential(
+            nn.Linear(cond_dim, hidden_dim), nn.SiLU(), nn.Linear(hidden_dim, hidden_dim)
+        )
 
         def block() -> DiTBlock:
             return DiTBlock(hidden_dim, num_heads, mlp_ratio, dropout)
@@ -140,7 +160,9 @@ class UDiT1d(nn.Module):
         self.encoder = nn.ModuleList([block() for _ in range(num_encoder_layers)])
         self.middle = block()
         self.decoder = nn.ModuleList([block() for _ in range(num_encoder_layers)])
-        self.skip_fuse = nn.ModuleList([nn.Linear(2 * hidden_dim, hidden_dim) for _ in range(num_encoder_layers)])
+        self.skip_fuse = nn.ModuleList(
+            [nn.Linear(2 * hidden_dim, hidden_dim) for _ in range(num_encoder_layers)]
+        )
 
         self.final_norm = nn.LayerNorm(hidden_dim, elementwise_affine=False, eps=1e-6)
         self.final_ada_ln = nn.Sequential(nn.SiLU(), nn.Linear(hidden_dim, 2 * hidden_dim))
@@ -151,10 +173,14 @@ class UDiT1d(nn.Module):
 
     def forward(self, x: Tensor, t: Tensor, d: Tensor, obs_cond: Tensor) -> Tensor:
         if x.dim() != 3 or x.shape[-1] != self.action_dim:
-            raise ValueError(f"UDiT1d expects x of shape (B, horizon, {self.action_dim}), got {tuple(x.shape)}")
+            raise ValueError(
+                f"UDiT1d expects x of shape (B, horizon, {self.action_dim}), got {tuple(x.shape)}"
+            )
         batch_size, horizon, _ = x.shape
         if horizon % self.actions_per_token:
-            raise ValueError(f"UDiT1d: horizon {horizon} is not a multiple of actions_per_token={self.actions_per_token}")
+            raise ValueError(
+                f"UDiT1d: horizon {horizon} is not a multiple of actions_per_token={self.actions_per_token}"
+            )
         n_tokens = horizon // self.actions_per_token
         cond = self.time_embed(t) + self.step_size_embed(d) + self.cond_proj(obs_cond)
         cos, sin = rotary_tables(n_tokens, self.head_dim, x.device)

@@ -51,12 +51,22 @@ def main(out_path: str) -> None:
             accelerator.backward(loss)
             ref_loss, ref_stats = reference(x, y)
             ref_loss.backward()
-            grad_error = max((p.grad - q.grad).abs().max().item()
-                             for p, q in zip(model.net.parameters(), reference.net.parameters(), strict=True))
+            grad_error = max(
+                (p.grad - q.grad).abs().max().item()
+                for p, q in zip(model.net.parameters(), reference.net.parameters(), strict=True)
+            )
             alphas = accelerator.gather(torch.tensor([[stats["alpha1"], stats["aga_c"]]])).tolist()
-            results["steps"].append({"mode": mode, "step": step, "grad_error": grad_error,
-                                     "alpha1": stats["alpha1"], "ref_alpha1": ref_stats["alpha1"],
-                                     "branch_pcgrad": stats["aga_pcgrad"], "alphas_all_ranks": alphas})
+            results["steps"].append(
+                {
+                    "mode": mode,
+                    "step": step,
+                    "grad_error": grad_error,
+                    "alpha1": stats["alpha1"],
+                    "ref_alpha1": ref_stats["alpha1"],
+                    "branch_pcgrad": stats["aga_pcgrad"],
+                    "alphas_all_ranks": alphas,
+                }
+            )
             optimizer.step()
             optimizer.zero_grad()
             ref_optimizer.step()

@@ -36,9 +36,15 @@ class FakeHub:
         match = re.fullmatch(r"/api/models/(.+)/preupload/([^/]+)", path)
         if request.method == "POST" and match:
             files = json.loads(request.content)["files"]
-            return httpx.Response(200, json={"files": [
-                {"path": f["path"], "uploadMode": "regular", "shouldIgnore": False, "oid": None} for f in files
-            ]})
+            return httpx.Response(
+                200,
+                json={
+                    "files": [
+                        {"path": f["path"], "uploadMode": "regular", "shouldIgnore": False, "oid": None}
+                        for f in files
+                    ]
+                },
+            )
         match = re.fullmatch(r"/api/models/(.+)/commit/([^/]+)", path)
         if request.method == "POST" and match:
             repo_id = match.group(1)
@@ -48,8 +54,14 @@ class FakeHub:
                     self.files.setdefault(repo_id, {})[item["value"]["path"]] = item["value"]["content"]
                 elif item["key"] != "header":
                     return httpx.Response(400, json={"error": f"unexpected commit item {item['key']}"})
-            return httpx.Response(200, json={"commitUrl": f"https://huggingface.co/{repo_id}/commit/0123abcd",
-                                             "commitOid": "0123abcd" * 5, "success": True})
+            return httpx.Response(
+                200,
+                json={
+                    "commitUrl": f"https://huggingface.co/{repo_id}/commit/0123abcd",
+                    "commitOid": "0123abcd" * 5,
+                    "success": True,
+                },
+            )
         return httpx.Response(404, json={"error": f"fake hub has no {request.method} {path}"})
 
     @staticmethod

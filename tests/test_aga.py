@@ -20,8 +20,16 @@ from lerobot_policy_msci.aga import (
 
 
 def _random_pair(gen, dim=50):
-    g1 = torch.randn(dim, generator=gen, dtype=torch.float64) * torch.rand((), generator=gen, dtype=torch.float64) * 5
-    g2 = torch.randn(dim, generator=gen, dtype=torch.float64) * torch.rand((), generator=gen, dtype=torch.float64) * 5
+    g1 = (
+        torch.randn(dim, generator=gen, dtype=torch.float64)
+        * torch.rand((), generator=gen, dtype=torch.float64)
+        * 5
+    )
+    g2 = (
+        torch.randn(dim, generator=gen, dtype=torch.float64)
+        * torch.rand((), generator=gen, dtype=torch.float64)
+        * 5
+    )
     # Mix in a shared component so that both positive and negative cosines are common.
     shared = torch.randn(dim, generator=gen, dtype=torch.float64)
     s = float(torch.randn((), generator=gen))
@@ -97,7 +105,9 @@ def test_update_c_follows_descent_rates_and_stays_in_range():
 def test_update_c_survives_extreme_descent_rates():
     # L_MC rising from 1e-16 to 1e-3 while L_FM falls: c saturates instead of overflowing.
     assert update_c(0.5, 0.9, 1e-3, 1.0, 1e-16, gamma=0.5, beta=0.9) == C_MAX
-    assert update_c(0.5, 0.9, 1e-16, 1.0, 1e-3, gamma=0.5, beta=0.9) == pytest.approx(0.9 * 0.5 + 0.1 * 0.5 * math.exp(-0.5))
+    assert update_c(0.5, 0.9, 1e-16, 1.0, 1e-3, gamma=0.5, beta=0.9) == pytest.approx(
+        0.9 * 0.5 + 0.1 * 0.5 * math.exp(-0.5)
+    )
     assert update_c(0.5, 1e-30, 1.0, 1.0, 1.0, gamma=0.5, beta=0.0) == C_MAX
 
 
@@ -122,8 +132,14 @@ def test_fallback_when_constraint_fails():
     assert decision.branch == "fallback" and (decision.weight_fm, decision.weight_mc) == (0.5, 0.5)
 
 
-@pytest.mark.parametrize("bad", [(float("nan"), 1.0, 1.0, 1.0, 0.0), (1.0, 1.0, float("inf"), 1.0, 0.0),
-                                 (1.0, float("nan"), 1.0, 1.0, 0.0)])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        (float("nan"), 1.0, 1.0, 1.0, 0.0),
+        (1.0, 1.0, float("inf"), 1.0, 0.0),
+        (1.0, float("nan"), 1.0, 1.0, 0.0),
+    ],
+)
 def test_non_finite_inputs_do_not_touch_state(bad):
     aga = AdaptiveGradientAllocation(c_init=0.7, n_start=0)
     aga.decide(1.0, 1.0, 1.0, 1.0, 0.0)
@@ -208,8 +224,9 @@ def test_rejects_unknown_gradient_mode():
 def test_keep_gradient_scale_matches_the_mean_gradient_norm_and_keeps_the_direction():
     g1_sq, g2_sq, dot = 100.0, 0.01, 0.2  # |g_FM| = 10 >> |g_MC| = 0.1, cos = 0.2
     plain = AdaptiveGradientAllocation(c_init=1.0, n_start=0).decide(1.0, 1.0, g1_sq, g2_sq, dot)
-    kept = AdaptiveGradientAllocation(c_init=1.0, n_start=0, keep_gradient_scale=True).decide(1.0, 1.0, g1_sq, g2_sq,
-                                                                                                dot)
+    kept = AdaptiveGradientAllocation(c_init=1.0, n_start=0, keep_gradient_scale=True).decide(
+        1.0, 1.0, g1_sq, g2_sq, dot
+    )
     assert plain.branch == kept.branch == "closed_form"
 
     def norm_sq(w1, w2):

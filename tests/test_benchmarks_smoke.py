@@ -5,11 +5,11 @@ import shutil
 from dataclasses import replace
 from pathlib import Path
 
-import pytest
-
 import aga_step_cost
-from lerobot_policy_msci.envs.configs import TACTILE_PLACE_FRONT_FEATURE, TACTILE_PLACE_TACTILE_FEATURES
+import pytest
 from msci_bench import runs, stats, suites, tasks
+
+from lerobot_policy_msci.envs.configs import TACTILE_PLACE_FRONT_FEATURE, TACTILE_PLACE_TACTILE_FEATURES
 
 
 def test_aga_step_cost_smoke_writes_a_table(tmp_path):
@@ -112,35 +112,68 @@ def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_imag
     import side_by_side
 
     out = tmp_path / "touch.md"
-    argv = ["--smoke", "--task", "tactile_place", "--suite", "touch", "--work-dir", str(tmp_path / "work"),
-            "--out", str(out), "--train-arg=--policy.n_obs_steps=1", "--observation-size", "32"]
+    argv = [
+        "--smoke",
+        "--task",
+        "tactile_place",
+        "--suite",
+        "touch",
+        "--work-dir",
+        str(tmp_path / "work"),
+        "--out",
+        str(out),
+        "--train-arg=--policy.n_obs_steps=1",
+        "--observation-size",
+        "32",
+    ]
     assert side_by_side.main(argv) == 0
     text = out.read_text()
     assert "`msci-record-demos --task tactile_place --observation-size 32 --episodes 2`" in text
     assert "| vision_tactile | 1 NFE |" in text and "| vision_only | 1 NFE |" in text
     assert "--policy.drop_n_last_frames=3 --policy.n_obs_steps=1`" in text  # the smoke budget's, then ours
     assert "touch helps: vision + tactile > vision only" in text
-    configs = {name: json.loads((tmp_path / "work" / "train" / name / "seed0" / "checkpoints" / "last"
-                                 / "pretrained_model" / "config.json").read_text()) for name in ("vision_tactile", "vision_only")}
+    configs = {
+        name: json.loads(
+            (
+                tmp_path
+                / "work"
+                / "train"
+                / name
+                / "seed0"
+                / "checkpoints"
+                / "last"
+                / "pretrained_model"
+                / "config.json"
+            ).read_text()
+        )
+        for name in ("vision_tactile", "vision_only")
+    }
     assert [configs[name]["n_obs_steps"] for name in configs] == [1, 1]
     tactile = set(TACTILE_PLACE_TACTILE_FEATURES)
     assert tactile <= set(configs["vision_tactile"]["input_features"])
     assert not tactile & set(configs["vision_only"]["input_features"])
     fronts = [configs[name]["input_features"][TACTILE_PLACE_FRONT_FEATURE]["shape"] for name in configs]
     assert fronts == [[3, 32, 32]] * 2
-    eval_command = json.loads(next((tmp_path / "work" / "eval" / "vision_only").glob("*/seed0/eval_result.json"))
-                              .read_text())["command"]
+    eval_command = json.loads(
+        next((tmp_path / "work" / "eval" / "vision_only").glob("*/seed0/eval_result.json")).read_text()
+    )["command"]
     assert "--env.observation_width=32 --env.observation_height=32" in eval_command
-    with pytest.raises(SystemExit, match=r"recorded at height x width \[32, 32\], this invocation asks for \[48, 48\]"):
+    with pytest.raises(
+        SystemExit, match=r"recorded at height x width \[32, 32\], this invocation asks for \[48, 48\]"
+    ):
         side_by_side.main([*argv[:-1], "48"])
     with pytest.raises(SystemExit, match="--observation-size is for --task tactile_place"):
-        side_by_side.main(["--smoke", "--task", "pusht", "--observation-size", "32", "--work-dir",
-                           str(tmp_path / "w2")])
+        side_by_side.main(
+            ["--smoke", "--task", "pusht", "--observation-size", "32", "--work-dir", str(tmp_path / "w2")]
+        )
 
     import tactile_place_stages  # its envs must take the checkpoints' 32 x 32 camera, not the default 96
 
     stages_out = tmp_path / "stages.md"
-    assert tactile_place_stages.main(["--work-dir", str(tmp_path / "work"), "--smoke", "--out", str(stages_out)]) == 0
+    assert (
+        tactile_place_stages.main(["--work-dir", str(tmp_path / "work"), "--smoke", "--out", str(stages_out)])
+        == 0
+    )
     stages_text = stages_out.read_text()
     assert "| vision_tactile | 1 |" in stages_text and "| vision_only | 1 |" in stages_text
     assert "| scripted expert (privileged) | - |" in stages_text
@@ -150,20 +183,29 @@ def test_side_by_side_touch_suite_smoke_trains_with_and_without_the_tactile_imag
     # A cached rollout of an earlier version (without the reach error) is rolled out again, not reused.
     cached = next((tmp_path / "work" / "train" / "vision_only" / "seed0").glob("stages_*.json"))
     cached.write_text(json.dumps([{"seed": 200000, "success": True}]))
-    assert tactile_place_stages.main(["--work-dir", str(tmp_path / "work"), "--smoke", "--out", str(stages_out)]) == 0
+    assert (
+        tactile_place_stages.main(["--work-dir", str(tmp_path / "work"), "--smoke", "--out", str(stages_out)])
+        == 0
+    )
     assert "reach_error_x_mm" in json.loads(cached.read_text())[0]
     import vision_sensitivity
 
     sensitivity_out = tmp_path / "sensitivity.md"
-    assert vision_sensitivity.main(["--work-dir", str(tmp_path / "work"), "--episodes", "3",
-                                    "--out", str(sensitivity_out)]) == 0
+    assert (
+        vision_sensitivity.main(
+            ["--work-dir", str(tmp_path / "work"), "--episodes", "3", "--out", str(sensitivity_out)]
+        )
+        == 0
+    )
     rows = json.loads(sensitivity_out.with_suffix(".json").read_text())["rows"]
     assert set(rows) == {"fresh ResNet-18 / scripted expert", "vision_tactile seed 0", "vision_only seed 0"}
     assert all(set(row["spreads"]) == set(vision_sensitivity.STAGES) for row in rows.values())
     assert rows["fresh ResNet-18 / scripted expert"]["spread_x_mm"] > 1  # the expert moves toward each box
     assert sensitivity_out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # Checkpoints that need other scenes (another chunk length here) are refused, not given the first's.
-    trained = tmp_path / "work" / "train" / "vision_only" / "seed0" / "checkpoints" / "last" / "pretrained_model"
+    trained = (
+        tmp_path / "work" / "train" / "vision_only" / "seed0" / "checkpoints" / "last" / "pretrained_model"
+    )
     other = tmp_path / "other_chunk"
     shutil.copytree(trained, other)
     config = json.loads((other / "config.json").read_text())
@@ -229,7 +271,9 @@ def test_offset_carry_over_is_the_slope_of_the_x_error_on_the_in_hand_offset():
         return {"released": released, "in_hand_x_mm": offset, "final_error_x_mm": error}
 
     centred = [episode(o, o + 0.5) for o in (-10, -4, 3, 9)]
-    slope, r, n = offset_carry_over(centred + [episode(5, 99, released=False), episode(None, 0, released=False)])
+    slope, r, n = offset_carry_over(
+        centred + [episode(5, 99, released=False), episode(None, 0, released=False)]
+    )
     assert (slope, r, n) == (pytest.approx(1.0), pytest.approx(1.0), 4)
     slope, r, _ = offset_carry_over([episode(o, -0.5 * o) for o in (-10, 0, 10)])
     assert (slope, r) == (pytest.approx(-0.5), pytest.approx(-1.0))
@@ -244,7 +288,7 @@ def test_side_by_side_kitchen_tasks_score_the_subtasks_their_episodes_need():
     """The one-subtask Kitchen task records and evaluates with one subtask per episode and reports p1 only;
     the four-subtask task reports p1..p4 from the same per-episode counts of completed subtasks."""
     one = tasks.TASKS["kitchen_one_subtask"]
-    assert ("--num-subtasks", "1") == one.record_args[-2:] and "--env.num_subtasks=1" in one.env_args
+    assert one.record_args[-2:] == ("--num-subtasks", "1") and "--env.num_subtasks=1" in one.env_args
     eval_info = {"per_task": [{"metrics": {"sum_rewards": [1.0, 0.0, 1.0, 1.0]}}]}
     assert tasks.task_metrics("kitchen_one_subtask", eval_info) == {"p1": 0.75}
     assert tasks.task_metrics("kitchen", eval_info) == {"p1": 0.75, "p2": 0.0, "p3": 0.0, "p4": 0.0}
@@ -259,13 +303,26 @@ def test_side_by_side_targets_are_checked_for_every_msci_objective_in_the_suite(
     methods = {name: suites.MAIN_METHODS[name] for name in ("msci", "shortcut", "flow_matching", "diffusion")}
     methods["msci_no_aga_mean_frac8"] = suites.CONSISTENCY_METHODS["msci_no_aga_mean_frac8"]
     seeds = [0, 1]
-    p1 = {("msci", "1 NFE"): [0.50, 0.40], ("msci_no_aga_mean_frac8", "1 NFE"): [0.30, 0.30],
-          ("shortcut", "1 NFE"): [0.40, 0.40], ("diffusion", "DDPM 100"): [0.45, 0.45]}
-    evaluated = {(name, label, s): {"p1": scores[i], "n_episodes": 20} for (name, label), scores in p1.items()
-                 for i, s in enumerate(seeds)}
+    p1 = {
+        ("msci", "1 NFE"): [0.50, 0.40],
+        ("msci_no_aga_mean_frac8", "1 NFE"): [0.30, 0.30],
+        ("shortcut", "1 NFE"): [0.40, 0.40],
+        ("diffusion", "DDPM 100"): [0.45, 0.45],
+    }
+    evaluated = {
+        (name, label, s): {"p1": scores[i], "n_episodes": 20}
+        for (name, label), scores in p1.items()
+        for i, s in enumerate(seeds)
+    }
     chunk_ms = {"msci": 4.0, "msci_no_aga_mean_frac8": 20.0, "diffusion": 400.0}
     latencies = {(name, label): {"chunk_ms": [chunk_ms[name]] * 3} for name, label in p1 if name in chunk_ms}
-    update_s = {"msci": 0.6, "msci_no_aga_mean_frac8": 0.3, "shortcut": 0.3, "flow_matching": 0.2, "diffusion": 0.3}
+    update_s = {
+        "msci": 0.6,
+        "msci_no_aga_mean_frac8": 0.3,
+        "shortcut": 0.3,
+        "flow_matching": 0.2,
+        "diffusion": 0.3,
+    }
     trained = {(name, s): {"update_s": update_s[name]} for name in methods for s in seeds}
 
     lines = stats.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"])
@@ -282,45 +339,65 @@ def test_side_by_side_targets_are_checked_for_every_msci_objective_in_the_suite(
         " (12/40 vs 18/40 episodes, one-sided Fisher p 0.95)",
         "- **missed**: msci_no_aga_mean_frac8 chunk latency >= 30x lower than diffusion DDPM 100: 20x",
     ]
-    assert stats.target_lines({"flow_matching": methods["flow_matching"]}, trained, evaluated, latencies,
-                              seeds, ["p1"]) == []
+    assert (
+        stats.target_lines(
+            {"flow_matching": methods["flow_matching"]}, trained, evaluated, latencies, seeds, ["p1"]
+        )
+        == []
+    )
     # `--train-arg` comes after a method's own arguments: AGA turned off (or on) there decides the step-cost line.
-    aga_off = stats.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"], ("--policy.use_aga=false",))
+    aga_off = stats.target_lines(
+        methods, trained, evaluated, latencies, seeds, ["p1"], ("--policy.use_aga=false",)
+    )
     assert not any("AGA training step" in line for line in aga_off)
-    aga_on = stats.target_lines(methods, trained, evaluated, latencies, seeds, ["p1"], ("--policy.use_aga=true",))
-    assert "- met: msci_no_aga_mean_frac8: an AGA training step <= 2.5x a plain flow-matching step: 1.50x" in aga_on
+    aga_on = stats.target_lines(
+        methods, trained, evaluated, latencies, seeds, ["p1"], ("--policy.use_aga=true",)
+    )
+    assert (
+        "- met: msci_no_aga_mean_frac8: an AGA training step <= 2.5x a plain flow-matching step: 1.50x"
+        in aga_on
+    )
 
 
-@pytest.mark.parametrize("touch_hits, no_touch_hits, verdict", [
-    ((2, 1), (1, 0), "not shown (within noise"),  # 3 vs 1 of 100: what the 64 x 64 CPU run measured
-    ((12, 10), (3, 2), "met"),
-    ((1, 0), (6, 5), "**missed**"),
-    ((0, 0), (0, 0), "not shown (both 0"),
-])
+@pytest.mark.parametrize(
+    "touch_hits, no_touch_hits, verdict",
+    [
+        ((2, 1), (1, 0), "not shown (within noise"),  # 3 vs 1 of 100: what the 64 x 64 CPU run measured
+        ((12, 10), (3, 2), "met"),
+        ((1, 0), (6, 5), "**missed**"),
+        ((0, 0), (0, 0), "not shown (both 0"),
+    ],
+)
 def test_side_by_side_touch_target_is_met_only_beyond_noise(touch_hits, no_touch_hits, verdict):
-    """"Touch helps" claims a gain: a higher mean success is not enough, the pooled episodes must show it
+    """ "Touch helps" claims a gain: a higher mean success is not enough, the pooled episodes must show it
     (one-sided Fisher p < 0.05); a loss is a miss only on the same test."""
     methods = dict(suites.TOUCH_METHODS)
     seeds = [0, 1]
     hits = {"vision_tactile": touch_hits, "vision_only": no_touch_hits}
-    evaluated = {(name, "1 NFE", s): {"success": hits[name][i] / 50, "n_episodes": 50}
-                 for name in methods for i, s in enumerate(seeds)}
+    evaluated = {
+        (name, "1 NFE", s): {"success": hits[name][i] / 50, "n_episodes": 50}
+        for name in methods
+        for i, s in enumerate(seeds)
+    }
     lines = stats.target_lines(methods, {}, evaluated, {}, seeds, ["success"])
     targets = [line for line in lines if line.startswith("- ")]
     assert len(targets) == 1 and targets[0].startswith(f"- {verdict}"), targets
     assert f"({sum(touch_hits)}/100 vs {sum(no_touch_hits)}/100 episodes, one-sided Fisher p" in targets[0]
 
 
-@pytest.mark.parametrize("task, lr_args, lr", [
-    ("tactile_place", [], 1e-4),  # its from-scratch ResNet-18s collapse at the state-only tasks' 5e-4
-    ("pusht", [], 5e-4),
-    ("kitchen_one_subtask", [], 5e-4),
-    ("tactile_place", ["--lr", "3e-4"], 3e-4),  # an explicit --lr wins
-])
+@pytest.mark.parametrize(
+    "task, lr_args, lr",
+    [
+        ("tactile_place", [], 1e-4),  # its from-scratch ResNet-18s collapse at the state-only tasks' 5e-4
+        ("pusht", [], 5e-4),
+        ("kitchen_one_subtask", [], 5e-4),
+        ("tactile_place", ["--lr", "3e-4"], 3e-4),  # an explicit --lr wins
+    ],
+)
 def test_side_by_side_learning_rate_defaults_to_the_tasks(task, lr_args, lr, tmp_path, monkeypatch):
     import side_by_side
 
-    class Recorded(Exception):
+    class Recorded(Exception):  # noqa: N818 - a control-flow signal, not an error
         pass
 
     def record_demos(task, work, budget):
@@ -328,8 +405,17 @@ def test_side_by_side_learning_rate_defaults_to_the_tasks(task, lr_args, lr, tmp
 
     monkeypatch.setattr(side_by_side, "record_demos", record_demos)
     with pytest.raises(Recorded) as recorded:
-        side_by_side.main(["--task", task, "--suite", "baselines" if task != "tactile_place" else "touch",
-                           "--work-dir", str(tmp_path), *lr_args])
+        side_by_side.main(
+            [
+                "--task",
+                task,
+                "--suite",
+                "baselines" if task != "tactile_place" else "touch",
+                "--work-dir",
+                str(tmp_path),
+                *lr_args,
+            ]
+        )
     assert recorded.value.args[0].lr == lr
 
 
@@ -343,7 +429,7 @@ def test_vision_sensitivity_measures():
 
     assert relative_spread(torch.ones(5, 2, 3)) == 0.0
     two = torch.tensor([[1.0, 3.0], [3.0, 1.0]])  # per unit: std sqrt(2), mean |x| 2
-    assert relative_spread(two) == pytest.approx(2 ** 0.5 / 2)
+    assert relative_spread(two) == pytest.approx(2**0.5 / 2)
     boxes = np.array([[0.01, -0.02], [0.03, 0.0], [-0.02, 0.02]])
     follows = chunk_sensitivity(boxes / 2, boxes)
     assert follows["spread_x_mm"] == pytest.approx(1000 * boxes[:, 0].std() / 2)
@@ -365,8 +451,11 @@ def test_one_sided_fisher_p_is_the_hypergeometric_tail():
 def test_side_by_side_pusht_metrics_and_every_task_plots_one_of_its_metrics():
     """PushT reports success and mean max coverage (gym-pusht's reward is coverage / 0.95, clipped); each task's
     plotted metric is one the task reports."""
-    eval_info = {"per_task": [{"metrics": {"successes": [True, False], "max_rewards": [1.0, 0.2],
-                                           "sum_rewards": [1.0, 0.0]}}]}
+    eval_info = {
+        "per_task": [
+            {"metrics": {"successes": [True, False], "max_rewards": [1.0, 0.2], "sum_rewards": [1.0, 0.0]}}
+        ]
+    }
     assert tasks.task_metrics("pusht", eval_info) == pytest.approx({"success": 0.5, "max_coverage": 0.57})
     for name, task in tasks.TASKS.items():
         assert task.headline in tasks.task_metrics(name, eval_info), name
@@ -382,8 +471,9 @@ def test_side_by_side_reuses_an_evaluation_only_with_the_same_lerobot_eval_argum
         out_dir = Path(next(a for a in cmd if a.startswith("--output_dir=")).split("=", 1)[1])
         out_dir.mkdir(parents=True, exist_ok=True)
         per_task = [{"metrics": {"successes": [True] * n_episodes, "max_rewards": [1.0] * n_episodes}}]
-        (out_dir / "eval_info.json").write_text(json.dumps({"overall": {"n_episodes": n_episodes},
-                                                            "per_task": per_task}))
+        (out_dir / "eval_info.json").write_text(
+            json.dumps({"overall": {"n_episodes": n_episodes}, "per_task": per_task})
+        )
         return 1.0, 0
 
     monkeypatch.setattr(runs, "run_logged", fake_lerobot_eval)
@@ -424,13 +514,17 @@ def test_learning_curve_smoke_trains_resumes_and_scores_average_and_online_weigh
     text = out.read_text()
     assert "| fast_ema | 2 |" in text and "| fast_ema | 4 |" in text
     assert "| fast_ema (online weights) | 4 |" in text
-    assert "| variant | p1 ≥ 0.5 | p1 ≥ 0.8 | p1 ≥ 0.95 | p1, mean of the last (up to) 3 checkpoints |" in text
+    assert (
+        "| variant | p1 ≥ 0.5 | p1 ≥ 0.8 | p1 ≥ 0.95 | p1, mean of the last (up to) 3 checkpoints |" in text
+    )
     raw = json.loads(out.with_suffix(".json").read_text())["points"]
     assert all(r[0]["episodes"] == 1 for r in raw["fast_ema"].values())
     for plot in ("curve_vs_minutes.png", "curve_vs_steps.png"):
         assert (tmp_path / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     run = work / "train" / "fast_ema" / "seed0"
-    online = json.loads((run / "checkpoints" / "000004" / "pretrained_model_online" / "config.json").read_text())
+    online = json.loads(
+        (run / "checkpoints" / "000004" / "pretrained_model_online" / "config.json").read_text()
+    )
     assert online["use_ema_weights"] is False
 
     # Cut the run back: the step-4 checkpoint half-written (its weights truncated), `last` pointing at it.
@@ -473,11 +567,14 @@ def test_learning_curve_drops_partial_checkpoints(tmp_path):
         for name in learning_curve.CHECKPOINT_FILES:
             (checkpoint / name).parent.mkdir(parents=True, exist_ok=True)
             (checkpoint / name).write_text("{}")
-    from safetensors.torch import save_file
     import torch
+    from safetensors.torch import save_file
 
     for step in (2, 4):
-        save_file({"w": torch.zeros(3)}, str(run / "checkpoints" / f"{step:06d}" / "pretrained_model" / "model.safetensors"))
+        save_file(
+            {"w": torch.zeros(3)},
+            str(run / "checkpoints" / f"{step:06d}" / "pretrained_model" / "model.safetensors"),
+        )
     (run / "checkpoints" / "000004" / "training_state" / "optimizer_state.safetensors").unlink()  # cut off
     (run / "checkpoints" / "last").symlink_to("000006")
     assert learning_curve.drop_partial_checkpoints(run) == 2
@@ -489,9 +586,17 @@ def test_training_throughput_smoke_times_the_loop_the_loader_and_the_step(tmp_pa
     import training_throughput
 
     out = tmp_path / "throughput.md"
-    assert training_throughput.main(["--smoke", "--dataset-root", str(state_image_dataset.root), "--out", str(out)]) == 0
+    assert (
+        training_throughput.main(
+            ["--smoke", "--dataset-root", str(state_image_dataset.root), "--out", str(out)]
+        )
+        == 0
+    )
     text = out.read_text()
-    assert "| demo | `(none)` | 1 | 1 |" in text and "| demo, 2 actions per token | `--policy.actions_per_token=2` | 1 | 1 |" in text
+    assert (
+        "| demo | `(none)` | 1 | 1 |" in text
+        and "| demo, 2 actions per token | `--policy.actions_per_token=2` | 1 | 1 |" in text
+    )
     rows = json.loads(out.with_suffix(".json").read_text())["rows"]
     assert len(rows) == 2 and all(r["samples_per_s"] > 0 and len(r["raw_step_s"]) == 2 for r in rows)
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -500,17 +605,19 @@ def test_training_throughput_smoke_times_the_loop_the_loader_and_the_step(tmp_pa
 def test_throughput_settings_parse_booleans_and_numbers_as_lerobot_train_would():
     import training_throughput
 
-    cfg = training_throughput.setting_config(("--policy.use_ema_weights=true", "--policy.actions_per_token=2",
-                                              "--policy.use_aga=false"))
+    cfg = training_throughput.setting_config(
+        ("--policy.use_ema_weights=true", "--policy.actions_per_token=2", "--policy.use_aga=false")
+    )
     assert cfg.use_ema_weights is True and cfg.actions_per_token == 2 and cfg.use_aga is False
     assert cfg.optimizer_lr == 5e-4 and cfg.n_action_steps == 1
 
 
 def test_latency_overrides_are_read_by_lerobots_parser(tmp_path):
     # "--policy.x=false" must be False, not the truthy string "false".
-    from lerobot_policy_msci import MsciConfig
     from msci_bench.latency import load_checkpoint
     from test_policy import _policy
+
+    from lerobot_policy_msci import MsciConfig
 
     policy = _policy(crop_is_random=True)
     policy.save_pretrained(tmp_path)

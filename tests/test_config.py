@@ -1,8 +1,8 @@
 """MsciConfig validation: every bad value names the field and the allowed range."""
 
 import pytest
-
 from lerobot.configs import FeatureType, PolicyFeature
+
 from lerobot_policy_msci import MsciConfig
 from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
 
@@ -10,7 +10,11 @@ from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
 @pytest.mark.parametrize(
     ("field", "value", "message"),
     [
-        ("n_action_steps", 16, "n_action_steps must be in \\[1, horizon - n_obs_steps \\+ 1\\] = \\[1, 15\\]; got 16"),
+        (
+            "n_action_steps",
+            16,
+            "n_action_steps must be in \\[1, horizon - n_obs_steps \\+ 1\\] = \\[1, 15\\]; got 16",
+        ),
         ("n_obs_steps", 0, "n_obs_steps must be >= 1"),
         ("consistency_fraction", 0.0, "consistency_fraction must be in \\(0, 1\\)"),
         ("consistency_fraction", 1.0, "consistency_fraction"),
@@ -19,7 +23,11 @@ from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
         ("aga_beta", 1.0, "aga_beta must be in \\[0, 1\\)"),
         ("aga_gradient_mode", "magic", "aga_gradient_mode must be one of"),
         ("consistency_schedule", "16-2", "consistency_schedule must be one of"),
-        ("consistency_loss_reduction", "max", "consistency_loss_reduction must be one of \\['sum', 'mean'\\]; got 'max'"),
+        (
+            "consistency_loss_reduction",
+            "max",
+            "consistency_loss_reduction must be one of \\['sum', 'mean'\\]; got 'max'",
+        ),
         ("num_step_levels", 2, "num_step_levels must be >= 3"),
         ("codebook_size", -1, "codebook_size must be >= 0"),
         ("num_inference_steps", 0, "num_inference_steps must be >= 1"),
@@ -32,15 +40,26 @@ from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
         ("actions_per_token", 3, "actions_per_token must be a divisor of horizon=16; got 3"),
         ("actions_per_token", 0, "actions_per_token must be >= 1, got 0"),
         ("training_objective", "ddpm", "training_objective must be one of"),
-        ("training_objective", "flow_matching", "use_aga must be False with training_objective='flow_matching'"),
+        (
+            "training_objective",
+            "flow_matching",
+            "use_aga must be False with training_objective='flow_matching'",
+        ),
         ("training_objective", "meanflow", "use_aga must be False with training_objective='meanflow'"),
         ("meanflow_adaptive_weight_power", -1.0, "meanflow_adaptive_weight_power must be >= 0"),
         ("optimizer_lr", 0.0, "optimizer_lr must be > 0; got 0.0"),
-        ("optimizer_lr_backbone", -1e-5, "optimizer_lr_backbone must be > 0, or None for optimizer_lr; got -1e-05"),
+        (
+            "optimizer_lr_backbone",
+            -1e-5,
+            "optimizer_lr_backbone must be > 0, or None for optimizer_lr; got -1e-05",
+        ),
         ("optimizer_grad_clip_norm", 0.0, "optimizer_grad_clip_norm must be > 0"),
         ("scheduler_warmup_steps", -1, "scheduler_warmup_steps must be >= 0"),
-        ("weight_losses_by_batch_share", True,
-         "weight_losses_by_batch_share must be False with use_aga=True or a one-loss training_objective"),
+        (
+            "weight_losses_by_batch_share",
+            True,
+            "weight_losses_by_batch_share must be False with use_aga=True or a one-loss training_objective",
+        ),
     ],
 )
 def test_invalid_values_are_rejected_with_the_field_name(field, value, message):
@@ -66,15 +85,22 @@ def test_defaults_follow_the_paper():
 
 
 def test_features_are_validated():
-    cfg = MsciConfig(device="cpu", input_features={}, output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))})
+    cfg = MsciConfig(
+        device="cpu", input_features={}, output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))}
+    )
     with pytest.raises(ValueError, match="at least one state"):
         cfg.validate_features()
-    cfg = MsciConfig(device="cpu", input_features={"observation.state": PolicyFeature(FeatureType.STATE, (3,))})
+    cfg = MsciConfig(
+        device="cpu", input_features={"observation.state": PolicyFeature(FeatureType.STATE, (3,))}
+    )
     with pytest.raises(ValueError, match="'action' output feature"):
         cfg.validate_features()
-    cfg = MsciConfig(device="cpu", crop_shape=(64, 64),
-                     input_features={"observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, 32, 32))},
-                     output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))})
+    cfg = MsciConfig(
+        device="cpu",
+        crop_shape=(64, 64),
+        input_features={"observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, 32, 32))},
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))},
+    )
     with pytest.raises(ValueError, match="crop_shape \\(64, 64\\) must fit in observation.images.top"):
         cfg.validate_features()
 

@@ -13,10 +13,9 @@ from pathlib import Path
 import psutil
 import pytest
 import torch
-from safetensors.torch import load_file
-
 from msci_bench.runs import BIN, run_cli
 from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
+from safetensors.torch import load_file
 from test_policy import _policy, _train_batch
 from test_train_cli import AGA_METRICS
 
@@ -33,11 +32,31 @@ def _free_port() -> int:
 def _accelerate_launch(args, cwd, env=None):
     """Two CPU processes: accelerate's multi-process launcher (torch.distributed.run underneath); with the
     policy on CPU, LeRobot's Accelerator(cpu=True) then trains with DDP over gloo."""
-    cmd = [str(BIN / "accelerate"), "launch", "--multi_gpu", "--num_processes", "2", "--num_machines", "1",
-           "--mixed_precision", "no", "--dynamo_backend", "no", "--main_process_port", str(_free_port()), *args]
+    cmd = [
+        str(BIN / "accelerate"),
+        "launch",
+        "--multi_gpu",
+        "--num_processes",
+        "2",
+        "--num_machines",
+        "1",
+        "--mixed_precision",
+        "no",
+        "--dynamo_backend",
+        "no",
+        "--main_process_port",
+        str(_free_port()),
+        *args,
+    ]
     # PYTHONFAULTHANDLER: on SIGABRT every Python process of the run prints the stack of each of its threads.
-    proc = subprocess.Popen(cmd, cwd=cwd, env=dict(os.environ, PYTHONFAULTHANDLER="1", **(env or {})),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        cmd,
+        cwd=cwd,
+        env=dict(os.environ, PYTHONFAULTHANDLER="1", **(env or {})),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         output, _ = proc.communicate(timeout=HANG_TIMEOUT_S)
     except subprocess.TimeoutExpired:
@@ -54,7 +73,9 @@ def _accelerate_launch(args, cwd, env=None):
             with contextlib.suppress(psutil.NoSuchProcess):
                 process.kill()
         output, _ = proc.communicate()
-        raise AssertionError(f"two-process run hung for {HANG_TIMEOUT_S} s; its output ended with:\n{output[-8000:]}")
+        raise AssertionError(  # noqa: B904 - the hang, not the timeout, is the failure
+            f"two-process run hung for {HANG_TIMEOUT_S} s; its output ended with:\n{output[-8000:]}"
+        )
     assert proc.returncode == 0, output[-5000:]
     return output
 
@@ -79,12 +100,27 @@ def test_aga_under_ddp_matches_one_process_on_the_global_batch(tmp_path):
 
 def test_lerobot_train_with_two_processes(state_image_dataset, tmp_path):
     out = tmp_path / "run"
-    log = _accelerate_launch([str(BIN / "lerobot-train"), f"--dataset.repo_id={state_image_dataset.repo_id}",
-                     f"--dataset.root={state_image_dataset.root}", "--policy.type=msci", "--policy.push_to_hub=false",
-                     "--policy.device=cpu", "--policy.aga_n_start=4", *SMALL_NETWORK_ARGS, "--steps=8",
-                     "--batch_size=4", "--save_freq=8", "--log_freq=4", "--num_workers=0", "--wandb.enable=false",
-                     f"--output_dir={out}"],
-                    tmp_path, env={"HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(tmp_path / "home")})
+    log = _accelerate_launch(
+        [
+            str(BIN / "lerobot-train"),
+            f"--dataset.repo_id={state_image_dataset.repo_id}",
+            f"--dataset.root={state_image_dataset.root}",
+            "--policy.type=msci",
+            "--policy.push_to_hub=false",
+            "--policy.device=cpu",
+            "--policy.aga_n_start=4",
+            *SMALL_NETWORK_ARGS,
+            "--steps=8",
+            "--batch_size=4",
+            "--save_freq=8",
+            "--log_freq=4",
+            "--num_workers=0",
+            "--wandb.enable=false",
+            f"--output_dir={out}",
+        ],
+        tmp_path,
+        env={"HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(tmp_path / "home")},
+    )
     assert "Effective batch size: 4 x 2 = 8" in log
     for name in AGA_METRICS:
         assert re.search(rf"\b{name}:-?[0-9]", log), name
@@ -109,12 +145,29 @@ def test_bf16_autocast_keeps_aga_finite():
 
 
 def test_lerobot_train_with_amp(state_image_dataset, tmp_path):
-    log = run_cli([str(BIN / "lerobot-train"), f"--dataset.repo_id={state_image_dataset.repo_id}",
-                   f"--dataset.root={state_image_dataset.root}", "--policy.type=msci", "--policy.push_to_hub=false",
-                   "--policy.device=cpu", "--policy.use_amp=true", "--policy.aga_n_start=2", *SMALL_NETWORK_ARGS,
-                   "--steps=6", "--batch_size=4", "--save_freq=6", "--log_freq=3", "--num_workers=0",
-                   "--wandb.enable=false", f"--output_dir={tmp_path / 'run'}"],
-                  cwd=tmp_path, env={"HF_LEROBOT_HOME": str(tmp_path / "home")}, timeout=600).output
+    log = run_cli(
+        [
+            str(BIN / "lerobot-train"),
+            f"--dataset.repo_id={state_image_dataset.repo_id}",
+            f"--dataset.root={state_image_dataset.root}",
+            "--policy.type=msci",
+            "--policy.push_to_hub=false",
+            "--policy.device=cpu",
+            "--policy.use_amp=true",
+            "--policy.aga_n_start=2",
+            *SMALL_NETWORK_ARGS,
+            "--steps=6",
+            "--batch_size=4",
+            "--save_freq=6",
+            "--log_freq=3",
+            "--num_workers=0",
+            "--wandb.enable=false",
+            f"--output_dir={tmp_path / 'run'}",
+        ],
+        cwd=tmp_path,
+        env={"HF_LEROBOT_HOME": str(tmp_path / "home")},
+        timeout=600,
+    ).output
     assert "'use_amp': True" in log
     for name in ("alpha1", "aga_c", "grad_norm_fm", "grad_norm_mc", "loss_fm", "loss_mc"):
         values = [float(v) for v in re.findall(rf"\b{name}:(-?[0-9.e+-]+|nan|inf)", log)]

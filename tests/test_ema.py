@@ -2,21 +2,21 @@
 
 import pytest
 import torch
+from test_policy import _frame, _policy, _train_batch
 from torch import nn
 
 from lerobot_policy_msci.ema import WeightAverage, ema_decay
-from test_policy import _frame, _policy, _train_batch
 
 
 def test_decay_follows_diffusion_policys_warm_up_and_cap():
     # The first two updates copy; then 1 - n^-power after n updates.
     assert ema_decay(0, 0.75, 0.9999) == 0.0
     assert ema_decay(1, 0.75, 0.9999) == 0.0
-    assert ema_decay(2, 0.75, 0.9999) == pytest.approx(1 - 2 ** -0.75)
-    assert ema_decay(1001, 0.75, 0.9999) == pytest.approx(1 - 1001 ** -0.75)
+    assert ema_decay(2, 0.75, 0.9999) == pytest.approx(1 - 2**-0.75)
+    assert ema_decay(1001, 0.75, 0.9999) == pytest.approx(1 - 1001**-0.75)
     assert ema_decay(10**9, 0.75, 0.9999) == 0.9999
     decays = [ema_decay(n, 0.75, 0.9999) for n in range(2, 5000)]
-    assert all(a < b for a, b in zip(decays, decays[1:]))
+    assert all(a < b for a, b in zip(decays, decays[1:], strict=False))
 
 
 def test_average_moves_toward_the_online_weights_by_one_minus_decay():
@@ -40,8 +40,12 @@ def test_average_moves_toward_the_online_weights_by_one_minus_decay():
 def test_policy_updates_the_average_after_each_step_and_acts_with_it():
     policy = _policy(use_ema_weights=True)
     assert policy.inference_model is policy.ema.average
-    assert not any(p is q for group in policy.get_optim_params() for p in group["params"]
-                   for q in policy.ema.parameters())
+    assert not any(
+        p is q
+        for group in policy.get_optim_params()
+        for p in group["params"]
+        for q in policy.ema.parameters()
+    )
     optimizer = torch.optim.AdamW(policy.get_optim_params(), lr=1e-2)
     for _ in range(4):
         loss, _ = policy(_train_batch(policy))
@@ -58,9 +62,16 @@ def test_policy_updates_the_average_after_each_step_and_acts_with_it():
     noise = torch.randn(1, policy.config.horizon, 2)
     chunk = policy.predict_action_chunk(frame, noise=noise)
     policy.reset()
-    history = {key: value[:, None].expand(-1, policy.config.n_obs_steps, *value.shape[1:]) for key, value in frame.items()}
-    expected = policy.ema.average.generate(history, 1, noise)[:, policy.config.n_obs_steps - 1:][:, :chunk.shape[1]]
-    online_chunk = policy.model.generate(history, 1, noise)[:, policy.config.n_obs_steps - 1:][:, :chunk.shape[1]]
+    history = {
+        key: value[:, None].expand(-1, policy.config.n_obs_steps, *value.shape[1:])
+        for key, value in frame.items()
+    }
+    expected = policy.ema.average.generate(history, 1, noise)[:, policy.config.n_obs_steps - 1 :][
+        :, : chunk.shape[1]
+    ]
+    online_chunk = policy.model.generate(history, 1, noise)[:, policy.config.n_obs_steps - 1 :][
+        :, : chunk.shape[1]
+    ]
     torch.testing.assert_close(chunk, expected)
     assert not torch.allclose(chunk, online_chunk)
 
@@ -95,5 +106,7 @@ def test_average_checkpoint_loads_its_online_weights_when_the_average_is_off(tmp
     config.use_ema_weights = False
     loaded = type(policy).from_pretrained(tmp_path, config=config)
     assert loaded.ema is None and loaded.inference_model is loaded.model
-    for (name, a), b in zip(policy.model.state_dict().items(), loaded.model.state_dict().values(), strict=True):
+    for (name, a), b in zip(
+        policy.model.state_dict().items(), loaded.model.state_dict().values(), strict=True
+    ):
         assert torch.equal(a, b), name

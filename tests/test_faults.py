@@ -2,9 +2,8 @@
 
 import re
 
-import pytest
-
 import faults
+import pytest
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +21,15 @@ def test_fault_gets_a_named_error_or_works(name, work):
 
 def test_results_table_lists_every_case(tmp_path, work):
     out = tmp_path / "faults.md"
-    assert faults.main(["--cases", "missing_feature", "colliding_keys", "--work-dir", str(work), "--out", str(out)]) == 0
+    assert (
+        faults.main(
+            ["--cases", "missing_feature", "colliding_keys", "--work-dir", str(work), "--out", str(out)]
+        )
+        == 0
+    )
     text = out.read_text()
-    assert "| missing_feature | no image in the observation | pre-processor + select_action | error: KeyError" in text
+    assert (
+        "| missing_feature | no image in the observation | pre-processor + select_action | error: KeyError"
+        in text
+    )
     assert "| colliding_keys |" in text and "| yes |" in text

@@ -8,7 +8,6 @@ import textwrap
 from pathlib import Path
 
 import pytest
-
 from fake_hub import FakeHub
 from msci_bench.runs import run_cli
 from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
@@ -20,13 +19,33 @@ REPO_ID = "tester/msci_tiny"
 def pushed(state_image_dataset, tmp_path_factory):
     work = tmp_path_factory.mktemp("hub")
     capture = work / "capture.json"
-    env = {"HF_HUB_OFFLINE": "0", "HF_TOKEN": "hf_fake_token_for_tests", "HF_LEROBOT_HOME": str(work / "home"),
-           "HF_HUB_DISABLE_XET": "1", "WANDB_MODE": "disabled"}
-    args = [sys.executable, str(Path(__file__).parent / "fake_hub.py"), "--capture", str(capture),
-            f"--dataset.repo_id={state_image_dataset.repo_id}", f"--dataset.root={state_image_dataset.root}",
-            "--policy.type=msci", "--policy.push_to_hub=true", f"--policy.repo_id={REPO_ID}", "--policy.device=cpu",
-            *SMALL_NETWORK_ARGS, "--steps=4", "--batch_size=4", "--save_freq=4", "--log_freq=2", "--num_workers=0",
-            "--wandb.enable=false", f"--output_dir={work / 'run'}"]
+    env = {
+        "HF_HUB_OFFLINE": "0",
+        "HF_TOKEN": "hf_fake_token_for_tests",
+        "HF_LEROBOT_HOME": str(work / "home"),
+        "HF_HUB_DISABLE_XET": "1",
+        "WANDB_MODE": "disabled",
+    }
+    args = [
+        sys.executable,
+        str(Path(__file__).parent / "fake_hub.py"),
+        "--capture",
+        str(capture),
+        f"--dataset.repo_id={state_image_dataset.repo_id}",
+        f"--dataset.root={state_image_dataset.root}",
+        "--policy.type=msci",
+        "--policy.push_to_hub=true",
+        f"--policy.repo_id={REPO_ID}",
+        "--policy.device=cpu",
+        *SMALL_NETWORK_ARGS,
+        "--steps=4",
+        "--batch_size=4",
+        "--save_freq=4",
+        "--log_freq=2",
+        "--num_workers=0",
+        "--wandb.enable=false",
+        f"--output_dir={work / 'run'}",
+    ]
     run_cli(args, cwd=work, env=env, timeout=600)
     captured = json.loads(capture.read_text())
     hub = FakeHub()
@@ -42,8 +61,14 @@ def test_push_uploads_weights_config_processors_and_card(pushed):
     hub, requests, _ = pushed
     assert "POST /api/repos/create" in requests
     files = set(hub.files[REPO_ID])
-    expected = {"model.safetensors", "config.json", "train_config.json", "README.md", "policy_preprocessor.json",
-                "policy_postprocessor.json"}
+    expected = {
+        "model.safetensors",
+        "config.json",
+        "train_config.json",
+        "README.md",
+        "policy_preprocessor.json",
+        "policy_postprocessor.json",
+    }
     assert expected <= files, files
     assert any(f.startswith("policy_preprocessor_step_") and f.endswith(".safetensors") for f in files)
     assert json.loads(_text(hub, "config.json"))["type"] == "msci"

@@ -6,15 +6,14 @@ from functools import partial
 import gymnasium as gym
 import numpy as np
 import pytest
-
 from lerobot.envs.configs import EnvConfig
+from msci_bench.runs import BIN, run_cli
+from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
+
 from lerobot_policy_msci.envs import KITCHEN_GYM_ID
 from lerobot_policy_msci.envs.configs import MsciKitchenEnvConfig
 from lerobot_policy_msci.envs.kitchen import MsciKitchenEnv, kitchen_metrics, kitchen_metrics_from_eval_info
 from lerobot_policy_msci.envs.record_demos import KITCHEN_FEATURES, record_kitchen
-from msci_bench.runs import BIN, run_cli
-from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
-
 
 
 @pytest.fixture(scope="module")
@@ -55,10 +54,15 @@ def test_env_config_matches_the_dataset_features():
     cfg = EnvConfig.get_choice_class("msci_kitchen")()
     assert isinstance(cfg, MsciKitchenEnvConfig) and cfg.gym_id == KITCHEN_GYM_ID
     assert cfg.features["agent_pos"].shape == KITCHEN_FEATURES["observation.state"]["shape"]
-    assert cfg.features["environment_state"].shape == KITCHEN_FEATURES["observation.environment_state"]["shape"]
+    assert (
+        cfg.features["environment_state"].shape == KITCHEN_FEATURES["observation.environment_state"]["shape"]
+    )
     assert cfg.features["action"].shape == KITCHEN_FEATURES["action"]["shape"]
-    assert cfg.features_map == {"action": "action", "agent_pos": "observation.state",
-                                "environment_state": "observation.environment_state"}
+    assert cfg.features_map == {
+        "action": "action",
+        "agent_pos": "observation.state",
+        "environment_state": "observation.environment_state",
+    }
     with pytest.raises(ValueError, match="episode_length must be >= 1"):
         MsciKitchenEnvConfig(episode_length=0)
     assert cfg.num_subtasks == 4 and cfg.gym_kwargs["num_subtasks"] == 4
@@ -120,13 +124,37 @@ def test_lerobot_eval_runs_a_trained_msci_on_kitchen(demos, tmp_path):
     root, _ = demos
     run = partial(run_cli, cwd=tmp_path, env={"HF_LEROBOT_HOME": str(tmp_path / "home")}, timeout=600)
 
-    run([str(BIN / "lerobot-train"), "--dataset.repo_id=local/msci_kitchen", f"--dataset.root={root}",
-         "--policy.type=msci", "--policy.push_to_hub=false", "--policy.device=cpu", *SMALL_NETWORK_ARGS, "--steps=4",
-         "--batch_size=8", "--save_freq=4", "--log_freq=2", "--num_workers=0", "--wandb.enable=false",
-         f"--output_dir={tmp_path / 'train'}"])
+    run(
+        [
+            str(BIN / "lerobot-train"),
+            "--dataset.repo_id=local/msci_kitchen",
+            f"--dataset.root={root}",
+            "--policy.type=msci",
+            "--policy.push_to_hub=false",
+            "--policy.device=cpu",
+            *SMALL_NETWORK_ARGS,
+            "--steps=4",
+            "--batch_size=8",
+            "--save_freq=4",
+            "--log_freq=2",
+            "--num_workers=0",
+            "--wandb.enable=false",
+            f"--output_dir={tmp_path / 'train'}",
+        ]
+    )
     policy = tmp_path / "train" / "checkpoints" / "last" / "pretrained_model"
-    run([str(BIN / "lerobot-eval"), f"--policy.path={policy}", "--env.type=msci_kitchen", "--env.episode_length=20",
-         "--eval.n_episodes=2", "--eval.batch_size=2", "--policy.device=cpu", f"--output_dir={tmp_path / 'eval'}"])
+    run(
+        [
+            str(BIN / "lerobot-eval"),
+            f"--policy.path={policy}",
+            "--env.type=msci_kitchen",
+            "--env.episode_length=20",
+            "--eval.n_episodes=2",
+            "--eval.batch_size=2",
+            "--policy.device=cpu",
+            f"--output_dir={tmp_path / 'eval'}",
+        ]
+    )
     eval_info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert eval_info["overall"]["n_episodes"] == 2
     assert set(kitchen_metrics_from_eval_info(eval_info)) == {"p1", "p2", "p3", "p4"}
@@ -139,28 +167,35 @@ def test_minari_kitchen_converter(tmp_path, monkeypatch):
     """A tiny Minari dataset recorded here with DataCollector converts to the env type's features."""
     import gymnasium_robotics
     import minari
-
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
     from lerobot_policy_msci.envs.kitchen import SUBTASKS
     from lerobot_policy_msci.envs.minari_kitchen import convert_minari_kitchen
 
     gym.register_envs(gymnasium_robotics)
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
-    kitchen = minari.DataCollector(gym.make("FrankaKitchen-v1", tasks_to_complete=list(SUBTASKS), max_episode_steps=15))
+    kitchen = minari.DataCollector(
+        gym.make("FrankaKitchen-v1", tasks_to_complete=list(SUBTASKS), max_episode_steps=15)
+    )
     rng = np.random.default_rng(0)
     for episode in range(2):
         kitchen.reset(seed=episode)
         for _ in range(15):
             kitchen.step(rng.uniform(-1, 1, 9))
     source = kitchen.create_dataset(dataset_id="test/kitchen-tiny-v0", algorithm_name="random")
-    summary = convert_minari_kitchen("test/kitchen-tiny-v0", tmp_path / "converted", "local/kitchen_tiny", download=False)
+    summary = convert_minari_kitchen(
+        "test/kitchen-tiny-v0", tmp_path / "converted", "local/kitchen_tiny", download=False
+    )
     assert summary.frames == source.total_steps == 30
 
     dataset = LeRobotDataset("local/kitchen_tiny", root=tmp_path / "converted")
     assert dataset.meta.total_episodes == 2
     first = next(iter(source.iterate_episodes()))
     item = dataset[3]
-    np.testing.assert_allclose(item["observation.state"].numpy(), first.observations["observation"][3][0:9], rtol=1e-5)
-    np.testing.assert_allclose(item["observation.environment_state"].numpy(), first.observations["observation"][3][18:39],
-                               rtol=1e-5)
+    np.testing.assert_allclose(
+        item["observation.state"].numpy(), first.observations["observation"][3][0:9], rtol=1e-5
+    )
+    np.testing.assert_allclose(
+        item["observation.environment_state"].numpy(), first.observations["observation"][3][18:39], rtol=1e-5
+    )
     np.testing.assert_allclose(item["action"].numpy(), first.actions[3], rtol=1e-5)

@@ -22,8 +22,9 @@ class ToyVelocity(nn.Module):
 
     def __init__(self, dim: int, width: int = 32):
         super().__init__()
-        self.net = nn.Sequential(nn.Linear(dim + 2, width), nn.SiLU(), nn.Linear(width, width), nn.SiLU(),
-                                 nn.Linear(width, dim))
+        self.net = nn.Sequential(
+            nn.Linear(dim + 2, width), nn.SiLU(), nn.Linear(width, width), nn.SiLU(), nn.Linear(width, dim)
+        )
 
     def forward(self, x, t, d):
         return self.net(torch.cat([x, t[:, None].to(x.dtype), d[:, None].to(x.dtype)], dim=-1))
@@ -37,6 +38,7 @@ def _average_times(batch: int, seed: int = 0):
 
 def _linear_ode_average_velocity(lam):
     """dx/dt = λx: the flow is x·exp(λs), so the average velocity over [t, t+d] is x·(e^{λd} − 1)/d."""
+
     def average_velocity(x, t, d):
         dd = d.reshape(-1, 1, 1)
         return x * torch.expm1(lam * dd) / dd
@@ -46,17 +48,22 @@ def _linear_ode_average_velocity(lam):
 
 def _time_dependent_average_velocity(a):
     """dx/dt = a·t: the average velocity over [t, t+d] is a·(2t + d)/2, independent of x."""
+
     def average_velocity(x, t, d):
         return (a * (2 * t + d).reshape(-1, 1, 1) / 2).expand_as(x)
 
     return average_velocity, lambda x, t: (a * t.reshape(-1, 1, 1)).expand_as(x)
 
 
-@pytest.mark.parametrize("field", [
-    _linear_ode_average_velocity(0.7),
-    _linear_ode_average_velocity(-1.3),
-    _time_dependent_average_velocity(torch.tensor([1.5, -2.0], dtype=torch.float64)),
-], ids=["linear-0.7", "linear--1.3", "time-dependent"])
+@pytest.mark.parametrize(
+    "field",
+    [
+        _linear_ode_average_velocity(0.7),
+        _linear_ode_average_velocity(-1.3),
+        _time_dependent_average_velocity(torch.tensor([1.5, -2.0], dtype=torch.float64)),
+    ],
+    ids=["linear-0.7", "linear--1.3", "time-dependent"],
+)
 def test_target_is_a_fixed_point_for_the_exact_average_velocity(field):
     """With u the exact average velocity and v the exact instantaneous velocity, the target is u:
     the linear field checks the ∂_x u·v term and ∂_d u's sign, the time-dependent one ∂_t u's."""

@@ -8,7 +8,7 @@ from lerobot_policy_msci.udit1d import UDiT1d, apply_rotary, rotary_tables
 
 
 def _udit(**kw):
-    args = dict(action_dim=3, cond_dim=8, hidden_dim=32, num_heads=4, num_encoder_layers=2)
+    args = {"action_dim": 3, "cond_dim": 8, "hidden_dim": 32, "num_heads": 4, "num_encoder_layers": 2}
     args.update(kw)
     return UDiT1d(**args)
 
@@ -64,14 +64,20 @@ def test_udit_rejects_bad_shapes():
 def _encoder(n_obs_steps=2, cameras=("observation.images.a",), channels=3, size=32):
     return ObservationEncoder(
         state_dims={"observation.state": 4},
-        image_shapes={k: (channels, size, size) for k in cameras},
-        image_modalities={k: "vision" for k in cameras},
-        n_obs_steps=n_obs_steps, token_dim=32, num_layers=1, num_heads=4, num_keypoints=8,
+        image_shapes=dict.fromkeys(cameras, (channels, size, size)),
+        image_modalities=dict.fromkeys(cameras, "vision"),
+        n_obs_steps=n_obs_steps,
+        token_dim=32,
+        num_layers=1,
+        num_heads=4,
+        num_keypoints=8,
     )
 
 
 @pytest.mark.parametrize("n_obs_steps", [1, 2])
-@pytest.mark.parametrize("cameras", [("observation.images.a",), ("observation.images.a", "observation.images.b")])
+@pytest.mark.parametrize(
+    "cameras", [("observation.images.a",), ("observation.images.a", "observation.images.b")]
+)
 def test_encoder_shapes(n_obs_steps, cameras):
     enc = _encoder(n_obs_steps, cameras)
     obs = {"observation.state": torch.randn(3, n_obs_steps, 4)}
@@ -92,9 +98,15 @@ def test_encoder_uses_group_norm_and_sees_the_image():
 
 def test_encoder_errors_name_the_feature():
     enc = _encoder()
-    with pytest.raises(ValueError, match="observation.images.a: expected images of shape \\(C, H, W\\) = \\(3, 32, 32\\), got \\(3, 24, 24\\)"):
+    with pytest.raises(
+        ValueError,
+        match="observation.images.a: expected images of shape \\(C, H, W\\) = \\(3, 32, 32\\), got \\(3, 24, 24\\)",
+    ):
         enc({"observation.state": torch.randn(1, 2, 4), "observation.images.a": torch.rand(1, 2, 3, 24, 24)})
-    with pytest.raises(ValueError, match="observation.state: expected a tensor of shape \\(B, n_obs_steps, dim\\) with n_obs_steps=2"):
+    with pytest.raises(
+        ValueError,
+        match="observation.state: expected a tensor of shape \\(B, n_obs_steps, dim\\) with n_obs_steps=2",
+    ):
         enc({"observation.state": torch.randn(1, 3, 4), "observation.images.a": torch.rand(1, 2, 3, 32, 32)})
 
 
@@ -105,25 +117,39 @@ def test_encoder_handles_non_rgb_images():
 
 
 def _visuotactile_encoder(n_obs_steps, cameras, tactile, crop_shape=None):
-    keys = {**{k: (3, 32, 32) for k in cameras}, **{k: (3, 16, 16) for k in tactile}}
+    keys = {**dict.fromkeys(cameras, (3, 32, 32)), **dict.fromkeys(tactile, (3, 16, 16))}
     return ObservationEncoder(
-        state_dims={"observation.state": 4}, image_shapes=keys,
+        state_dims={"observation.state": 4},
+        image_shapes=keys,
         image_modalities={k: "tactile" if k in tactile else "vision" for k in keys},
-        n_obs_steps=n_obs_steps, token_dim=32, num_layers=1, num_heads=4, num_keypoints=8, crop_shape=crop_shape,
+        n_obs_steps=n_obs_steps,
+        token_dim=32,
+        num_layers=1,
+        num_heads=4,
+        num_keypoints=8,
+        crop_shape=crop_shape,
     )
 
 
 @pytest.mark.parametrize("n_obs_steps", [1, 2])
-@pytest.mark.parametrize(("cameras", "tactile"), [
-    (("observation.images.front",), ("observation.images.tactile_left",)),
-    (("observation.images.front", "observation.images.wrist"),
-     ("observation.images.tactile_left", "observation.images.tactile_right")),
-])
+@pytest.mark.parametrize(
+    ("cameras", "tactile"),
+    [
+        (("observation.images.front",), ("observation.images.tactile_left",)),
+        (
+            ("observation.images.front", "observation.images.wrist"),
+            ("observation.images.tactile_left", "observation.images.tactile_right"),
+        ),
+    ],
+)
 def test_visuotactile_fusion_shapes_one_token_per_source_and_step(n_obs_steps, cameras, tactile):
     enc = _visuotactile_encoder(n_obs_steps, cameras, tactile, crop_shape=(28, 28))
     assert sorted(enc.image_encoders) == ["tactile", "vision"]
     # The camera crop is not applied to 16x16 tactile maps, which are upsampled to 64 instead.
-    assert enc.image_encoders["vision"].crop_shape == (28, 28) and enc.image_encoders["tactile"].crop_shape is None
+    assert (
+        enc.image_encoders["vision"].crop_shape == (28, 28)
+        and enc.image_encoders["tactile"].crop_shape is None
+    )
     fused_lengths = []
     enc.fusion.register_forward_pre_hook(lambda module, args: fused_lengths.append(args[0].shape[1]))
     obs = {"observation.state": torch.randn(3, n_obs_steps, 4)}
@@ -137,7 +163,9 @@ def test_small_tactile_maps_are_upsampled_so_keypoints_see_where_the_contact_is(
     enc = _visuotactile_encoder(1, ("observation.images.front",), ("observation.images.tactile_left",)).eval()
     tactile = enc.image_encoders["tactile"]
     feature_sizes = []
-    tactile.keypoints.register_forward_pre_hook(lambda module, args: feature_sizes.append(tuple(args[0].shape[-2:])))
+    tactile.keypoints.register_forward_pre_hook(
+        lambda module, args: feature_sizes.append(tuple(args[0].shape[-2:]))
+    )
     left, right = torch.zeros(1, 3, 16, 16), torch.zeros(1, 3, 16, 16)
     left[..., 4:8, 2:6], right[..., 4:8, 10:14] = 1.0, 1.0
     assert not torch.allclose(tactile(left), tactile(right))

@@ -5,10 +5,10 @@ from types import SimpleNamespace
 
 import pytest
 import torch
-
 from lerobot.optim.factory import make_optimizer_and_scheduler
-from lerobot_policy_msci import MsciConfig
 from msci_bench.tiny_policy import msci_policy
+
+from lerobot_policy_msci import MsciConfig
 
 STATE, CAM = "observation.state", "observation.images.cam"
 TACTILE_INPUTS = {STATE: (4,), CAM: (3, 32, 32), "observation.images.tactile": (3, 16, 16)}
@@ -24,8 +24,11 @@ def _policy(with_image=True, inputs=None, **overrides):
 
 def _train_batch(policy, batch_size=8):
     cfg = policy.config
-    batch = {STATE: torch.randn(batch_size, cfg.n_obs_steps, 4), "action": torch.randn(batch_size, cfg.horizon, 2),
-             "action_is_pad": torch.zeros(batch_size, cfg.horizon, dtype=torch.bool)}
+    batch = {
+        STATE: torch.randn(batch_size, cfg.n_obs_steps, 4),
+        "action": torch.randn(batch_size, cfg.horizon, 2),
+        "action_is_pad": torch.zeros(batch_size, cfg.horizon, dtype=torch.bool),
+    }
     if CAM in cfg.input_features:
         batch[CAM] = torch.rand(batch_size, cfg.n_obs_steps, 3, 32, 32)
     return batch
@@ -74,8 +77,9 @@ def test_same_noise_same_actions_and_codebook_noise_by_default():
             p.add_(0.05 * torch.randn_like(p))
     history = {STATE: torch.randn(2, 2, 4), CAM: torch.rand(2, 2, 3, 32, 32)}
     noise = torch.randn(2, 16, 2)
-    torch.testing.assert_close(policy.predict_action_chunk(history, noise=noise),
-                               policy.predict_action_chunk(history, noise=noise))
+    torch.testing.assert_close(
+        policy.predict_action_chunk(history, noise=noise), policy.predict_action_chunk(history, noise=noise)
+    )
     torch.manual_seed(5)
     a = policy.predict_action_chunk(history)
     torch.manual_seed(5)
@@ -90,7 +94,10 @@ def test_missing_feature_is_named():
 
 def test_wrong_image_shape_is_named():
     policy = _policy().eval()
-    with pytest.raises(ValueError, match=r"observation.images.cam: expected one frame per batch item, shape \(B, 3, 32, 32\), got \(1, 3, 16, 16\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"observation.images.cam: expected one frame per batch item, shape \(B, 3, 32, 32\), got \(1, 3, 16, 16\)",
+    ):
         policy.select_action({STATE: torch.randn(1, 4), CAM: torch.rand(1, 3, 16, 16)})
 
 
@@ -105,11 +112,20 @@ def test_nan_observation_is_rejected():
 def test_forward_returns_both_losses_and_aga_metrics_as_floats():
     policy = _policy().train()
     batch = _train_batch(policy)
-    for step in range(3):
+    for _ in range(3):
         loss, info = policy(batch)
         loss.backward()
         assert all(isinstance(v, float) and math.isfinite(v) for v in info.values()), info
-        assert {"loss_fm", "loss_mc", "alpha1", "alpha2", "aga_c", "grad_cos", "grad_norm_fm", "grad_norm_mc"} <= set(info)
+        assert {
+            "loss_fm",
+            "loss_mc",
+            "alpha1",
+            "alpha2",
+            "aga_c",
+            "grad_cos",
+            "grad_norm_fm",
+            "grad_norm_mc",
+        } <= set(info)
         assert loss.item() == pytest.approx(info["loss_fm"] + info["loss_mc"], rel=1e-5)
     assert int(policy.training_step) == 3 and int(policy.aga.step) == 3
 
@@ -155,7 +171,9 @@ def test_training_batch_of_one_serves_both_losses():
     loss.backward()
     assert torch.isfinite(loss) and info["loss_fm"] > 0 and "loss_mc" in info
     assert int(policy.training_step) == 1
-    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in policy.model.velocity.parameters())
+    assert all(
+        p.grad is not None and torch.isfinite(p.grad).all() for p in policy.model.velocity.parameters()
+    )
 
 
 def test_ema_targets_follow_the_online_network():
@@ -180,17 +198,22 @@ def test_tactile_images_get_their_own_resnet():
     # An explicit list overrides the name rule.
     explicit = msci_policy(TACTILE_INPUTS, 2, tactile_feature_keys=[CAM])
     assert explicit.model.obs_encoder.image_modalities[CAM] == "tactile"
-    with pytest.raises(ValueError, match=r"tactile_feature_keys \['observation.images.gelsight'\] are not image"):
+    with pytest.raises(
+        ValueError, match=r"tactile_feature_keys \['observation.images.gelsight'\] are not image"
+    ):
         msci_policy(TACTILE_INPUTS, 2, tactile_feature_keys=["observation.images.gelsight"])
-
 
 
 @pytest.mark.parametrize("lr_backbone", [None, 2e-5])
 def test_resnet_trunks_get_the_backbone_learning_rate_in_lerobots_optimizer(lr_backbone):
     policy = _policy(inputs=TACTILE_INPUTS, optimizer_lr=3e-4, optimizer_lr_backbone=lr_backbone)
     cfg = policy.config
-    train_cfg = SimpleNamespace(use_policy_training_preset=True, optimizer=cfg.get_optimizer_preset(),
-                                scheduler=cfg.get_scheduler_preset(), steps=100)
+    train_cfg = SimpleNamespace(
+        use_policy_training_preset=True,
+        optimizer=cfg.get_optimizer_preset(),
+        scheduler=cfg.get_scheduler_preset(),
+        steps=100,
+    )
     optimizer, _ = make_optimizer_and_scheduler(train_cfg, policy)
     rest, trunks = optimizer.param_groups
     encoders = policy.model.obs_encoder.image_encoders
@@ -205,6 +228,7 @@ def test_resnet_trunks_get_the_backbone_learning_rate_in_lerobots_optimizer(lr_b
 def test_state_only_policy_has_one_parameter_group():
     groups = _policy(with_image=False, optimizer_lr_backbone=1e-5).get_optim_params()
     assert len(groups) == 1 and "lr" not in groups[0]
+
 
 def test_flow_matching_objective_has_one_loss_and_samples_at_step_size_zero():
     policy = _policy(training_objective="flow_matching", use_aga=False)
@@ -232,7 +256,9 @@ def test_consistency_loss_mean_is_the_sum_over_step_multiples_divided_by_their_c
     losses = {}
     for reduction in ("sum", "mean"):
         torch.manual_seed(0)
-        policy = _policy(with_image=False, consistency_schedule="4", use_aga=False, consistency_loss_reduction=reduction)
+        policy = _policy(
+            with_image=False, consistency_schedule="4", use_aga=False, consistency_loss_reduction=reduction
+        )
         # The zero-initialised output makes every velocity 0, and L_MC with it.
         for parameter in policy.model.velocity.parameters():
             torch.nn.init.normal_(parameter, std=0.2)
@@ -245,8 +271,13 @@ def test_consistency_loss_mean_is_the_sum_over_step_multiples_divided_by_their_c
 def test_weight_losses_by_batch_share_weighs_each_loss_by_its_samples():
     # Batch 8 at fraction 1/4: 2 consistency samples and 6 flow samples.
     torch.manual_seed(0)
-    policy = _policy(with_image=False, consistency_schedule="4", use_aga=False, consistency_fraction=0.25,
-                     weight_losses_by_batch_share=True)
+    policy = _policy(
+        with_image=False,
+        consistency_schedule="4",
+        use_aga=False,
+        consistency_fraction=0.25,
+        weight_losses_by_batch_share=True,
+    )
     for parameter in policy.model.velocity.parameters():
         torch.nn.init.normal_(parameter, std=0.2)
     loss, info = policy.forward(_train_batch(policy, batch_size=8))
@@ -257,10 +288,13 @@ def test_weight_losses_by_batch_share_weighs_each_loss_by_its_samples():
 @pytest.mark.parametrize("ground", [True, False])
 def test_consistency_teacher_is_grounded_at_the_finest_step_size(ground):
     # num_step_levels 3 with k = 8: every consistency sample has d = 1/8, the finest level.
-    policy = _policy(with_image=False, num_step_levels=3, consistency_schedule="8", ground_finest_teacher_step=ground)
+    policy = _policy(
+        with_image=False, num_step_levels=3, consistency_schedule="8", ground_finest_teacher_step=ground
+    )
     teacher_step_sizes = []
     policy.model.velocity.register_forward_pre_hook(
-        lambda module, args: None if torch.is_grad_enabled() else teacher_step_sizes.append(args[2].clone()))
+        lambda module, args: None if torch.is_grad_enabled() else teacher_step_sizes.append(args[2].clone())
+    )
     policy.forward(_train_batch(policy))
     assert len(teacher_step_sizes) == 8
     expected = 0.0 if ground else 1 / 8
@@ -280,9 +314,12 @@ def test_meanflow_objective_trains_the_average_velocity_and_samples_in_one_step(
 
 def test_excluded_observation_features_are_not_inputs_and_are_ignored_at_inference():
     tactile = "observation.images.tactile_left"
-    policy = _policy(inputs={STATE: (4,), CAM: (3, 32, 32), tactile: (3, 16, 16)},
-                     excluded_observation_features=[tactile]).eval()
-    assert tactile not in policy.config.input_features and list(policy.model.obs_encoder.image_encoders) == ["vision"]
+    policy = _policy(
+        inputs={STATE: (4,), CAM: (3, 32, 32), tactile: (3, 16, 16)}, excluded_observation_features=[tactile]
+    ).eval()
+    assert tactile not in policy.config.input_features and list(policy.model.obs_encoder.image_encoders) == [
+        "vision"
+    ]
     frame = {**_frame(), tactile: torch.rand(1, 3, 16, 16)}
     assert policy.select_action(frame).shape == (1, 2)
     # Only the excluded feature is ignored: another extra one is still refused.
@@ -297,7 +334,9 @@ def test_temporal_ensembling_averages_every_chunks_prediction_for_a_step():
     policy = _policy(n_action_steps=1, temporal_ensemble_coeff=0.0).eval()
     horizon, calls = policy.config.horizon, []
 
-    def generate(observations, num_steps, noise=None, guidance=None):  # chunk k predicts the constant k for every step
+    def generate(
+        observations, num_steps, noise=None, guidance=None
+    ):  # chunk k predicts the constant k for every step
         calls.append(1)
         return torch.full((1, horizon, 2), float(len(calls)))
 
@@ -311,5 +350,7 @@ def test_temporal_ensembling_averages_every_chunks_prediction_for_a_step():
 
 
 def test_temporal_ensembling_needs_one_action_step():
-    with pytest.raises(ValueError, match=r"MsciConfig.n_action_steps must be 1 with temporal_ensemble_coeff=0.01"):
+    with pytest.raises(
+        ValueError, match=r"MsciConfig.n_action_steps must be 1 with temporal_ensemble_coeff=0.01"
+    ):
         MsciConfig(temporal_ensemble_coeff=0.01, n_action_steps=8)

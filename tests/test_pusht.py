@@ -5,11 +5,10 @@ from functools import partial
 
 import numpy as np
 import pytest
-
-from lerobot_policy_msci.envs.record_demos import pusht_features, record_pusht
 from msci_bench.runs import BIN, run_cli
 from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
 
+from lerobot_policy_msci.envs.record_demos import pusht_features, record_pusht
 
 
 @pytest.fixture(scope="module")
@@ -49,15 +48,39 @@ def test_lerobot_eval_runs_a_trained_msci_on_pusht(demos, tmp_path):
     root, _ = demos
     run = partial(run_cli, cwd=tmp_path, env={"HF_LEROBOT_HOME": str(tmp_path / "home")}, timeout=600)
 
-    run([str(BIN / "lerobot-train"), "--dataset.repo_id=local/msci_pusht", f"--dataset.root={root}",
-         "--policy.type=msci", "--policy.push_to_hub=false", "--policy.device=cpu", *SMALL_NETWORK_ARGS, "--steps=3",
-         "--batch_size=4", "--save_freq=3", "--log_freq=1", "--num_workers=0", "--wandb.enable=false",
-         f"--output_dir={tmp_path / 'train'}"])
+    run(
+        [
+            str(BIN / "lerobot-train"),
+            "--dataset.repo_id=local/msci_pusht",
+            f"--dataset.root={root}",
+            "--policy.type=msci",
+            "--policy.push_to_hub=false",
+            "--policy.device=cpu",
+            *SMALL_NETWORK_ARGS,
+            "--steps=3",
+            "--batch_size=4",
+            "--save_freq=3",
+            "--log_freq=1",
+            "--num_workers=0",
+            "--wandb.enable=false",
+            f"--output_dir={tmp_path / 'train'}",
+        ]
+    )
     policy = tmp_path / "train" / "checkpoints" / "last" / "pretrained_model"
     # Async vector envs start forkserver workers that never import gym_pusht (LeRobot 0.6.1), so the
     # batched pusht eval runs synchronously.
-    run([str(BIN / "lerobot-eval"), f"--policy.path={policy}", "--env.type=pusht", "--env.episode_length=10",
-         "--eval.n_episodes=2", "--eval.batch_size=2", "--eval.use_async_envs=false", "--policy.device=cpu",
-         f"--output_dir={tmp_path / 'eval'}"])
+    run(
+        [
+            str(BIN / "lerobot-eval"),
+            f"--policy.path={policy}",
+            "--env.type=pusht",
+            "--env.episode_length=10",
+            "--eval.n_episodes=2",
+            "--eval.batch_size=2",
+            "--eval.use_async_envs=false",
+            "--policy.device=cpu",
+            f"--output_dir={tmp_path / 'eval'}",
+        ]
+    )
     eval_info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert eval_info["overall"]["n_episodes"] == 2

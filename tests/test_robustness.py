@@ -4,11 +4,11 @@ import json
 
 import pytest
 import torch
-
 from lerobot.configs import FeatureType, PolicyFeature, PreTrainedConfig
 from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
-from lerobot_policy_msci import MsciConfig, MsciPolicy
 from test_policy import CAM, STATE, _frame, _policy, _train_batch
+
+from lerobot_policy_msci import MsciConfig, MsciPolicy
 
 
 def test_extra_observation_key_at_inference_is_named():
@@ -33,13 +33,18 @@ def test_extra_keys_in_a_training_batch_are_allowed():
 
 def test_state_dimension_that_does_not_match_the_checkpoint():
     policy = _policy().eval()
-    with pytest.raises(ValueError, match=r"observation.state: expected one frame per batch item, shape \(B, 4\), got \(1, 6\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"observation.state: expected one frame per batch item, shape \(B, 4\), got \(1, 6\)",
+    ):
         policy.select_action({STATE: torch.randn(1, 6), CAM: torch.rand(1, 3, 32, 32)})
 
 
 def test_wrong_channel_count_is_named():
     policy = _policy().eval()
-    with pytest.raises(ValueError, match=r"observation.images.cam: expected .*\(B, 3, 32, 32\), got \(1, 1, 32, 32\)"):
+    with pytest.raises(
+        ValueError, match=r"observation.images.cam: expected .*\(B, 3, 32, 32\), got \(1, 1, 32, 32\)"
+    ):
         policy.select_action({STATE: torch.randn(1, 4), CAM: torch.rand(1, 1, 32, 32)})
 
 
@@ -74,8 +79,11 @@ def test_nonfinite_training_batch_can_be_skipped_without_touching_aga():
 
 
 def test_checkpoint_of_another_policy_type_is_refused(tmp_path):
-    cfg = DiffusionConfig(device="cpu", input_features={STATE: PolicyFeature(FeatureType.STATE, (4,))},
-                          output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))})
+    cfg = DiffusionConfig(
+        device="cpu",
+        input_features={STATE: PolicyFeature(FeatureType.STATE, (4,))},
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))},
+    )
     cfg.save_pretrained(tmp_path)
     loaded = PreTrainedConfig.from_pretrained(tmp_path)
     with pytest.raises(TypeError, match="needs an MsciConfig .* got DiffusionConfig .*'diffusion'"):

@@ -3,7 +3,6 @@ actions toward the previous chunk's left-over ones."""
 
 import pytest
 import torch
-
 from lerobot.configs import RTCAttentionSchedule
 from lerobot.policies.rtc.configuration_rtc import RTCConfig
 from lerobot.rollout.inference.rtc import supports_rtc_inference
@@ -48,7 +47,7 @@ def test_without_rtc_the_chunk_is_unchanged():
     enabled.load_state_dict(policy.state_dict())
     whole = _chunk(enabled, noise, inference_delay=0, prev_chunk_left_over=None)
     assert whole.shape == (1, 16, 2)
-    torch.testing.assert_close(whole[:, :plain.shape[1]], plain, rtol=0, atol=0)
+    torch.testing.assert_close(whole[:, : plain.shape[1]], plain, rtol=0, atol=0)
 
 
 @pytest.mark.parametrize("num_inference_steps", [1, 4])
@@ -58,8 +57,11 @@ def test_guidance_moves_the_prefix_to_the_left_over_actions(num_inference_steps)
     left_over = torch.full((10, 2), 0.5)
     policy = _policy(num_inference_steps=num_inference_steps)
     free = _chunk(policy, noise)
-    guided_policy = _enable_rtc(_policy(num_inference_steps=num_inference_steps),
-                                prefix_attention_schedule=RTCAttentionSchedule.ONES, execution_horizon=10)
+    guided_policy = _enable_rtc(
+        _policy(num_inference_steps=num_inference_steps),
+        prefix_attention_schedule=RTCAttentionSchedule.ONES,
+        execution_horizon=10,
+    )
     guided_policy.load_state_dict(policy.state_dict())
     guided = _chunk(guided_policy, noise, inference_delay=3, prev_chunk_left_over=left_over)
     free_whole = _chunk(_enable_rtc(policy), noise, inference_delay=0, prev_chunk_left_over=None)

@@ -117,7 +117,15 @@ def test_euler_sample_conditions_on_its_step_size():
 
 def test_schedules():
     assert set(CONSISTENCY_SCHEDULES) == {"2", "8", "4", "8-2", "4-2", "random", "4-8-2"}
-    assert [consistency_step_count("4-8-2", s, 300) for s in (0, 99, 100, 199, 200, 299, 10_000)] == [4, 4, 8, 8, 2, 2, 2]
+    assert [consistency_step_count("4-8-2", s, 300) for s in (0, 99, 100, 199, 200, 299, 10_000)] == [
+        4,
+        4,
+        8,
+        8,
+        2,
+        2,
+        2,
+    ]
     assert [consistency_step_count("8-2", s, 100) for s in (0, 49, 50)] == [8, 8, 2]
     assert consistency_step_count("4", 123456, 10) == 4
     gen = torch.Generator().manual_seed(0)
@@ -150,7 +158,7 @@ def test_flow_matching_sample_lies_on_the_path_and_targets_its_velocity():
     assert t.shape == (5,) and torch.all((t >= 0) & (t < 1))
     assert torch.allclose(x_t, (1 - t[:, None, None]) * x0 + t[:, None, None] * x1, atol=1e-6)
     again = flow_matching_sample(x1, torch.Generator().manual_seed(0))
-    assert all(torch.equal(a, b) for a, b in zip((x_t, t, target), again))
+    assert all(torch.equal(a, b) for a, b in zip((x_t, t, target), again, strict=True))
 
 
 def test_teacher_step_size_is_flow_matching_only_at_the_finest_level():

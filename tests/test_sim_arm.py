@@ -6,19 +6,28 @@ from functools import partial
 
 import numpy as np
 import pytest
-
 from lerobot.robots.utils import make_robot_from_config
 from lerobot.teleoperators.utils import make_teleoperator_from_config
-from lerobot_policy_msci.sim_arm import MsciScriptedLeaderConfig, MsciSimArm, MsciSimArmConfig, MujocoCameraConfig
-from lerobot_policy_msci.sim_arm.scene import JOINT_RANGES, JOINTS
 from msci_bench.runs import BIN, run_cli
 from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
+
+from lerobot_policy_msci.sim_arm import (
+    MsciScriptedLeaderConfig,
+    MsciSimArm,
+    MsciSimArmConfig,
+    MujocoCameraConfig,
+)
+from lerobot_policy_msci.sim_arm.scene import JOINT_RANGES, JOINTS
 
 FPS = 10
 CAMERAS = "{front: {type: msci_mujoco, width: 64, height: 48, fps: 10}}"
 # The robot and teleop flags; a real SO-101 swaps exactly these (see the README, "On a real arm").
-ROBOT = ["--robot.type=msci_sim_arm", "--robot.id=follower", f"--robot.cameras={CAMERAS}",
-         f"--robot.control_period_s={1 / FPS}"]
+ROBOT = [
+    "--robot.type=msci_sim_arm",
+    "--robot.id=follower",
+    f"--robot.cameras={CAMERAS}",
+    f"--robot.control_period_s={1 / FPS}",
+]
 # As in the README; left out of the replay, whose executed actions are compared with the recorded ones.
 SAFETY = ["--robot.max_relative_target=10"]
 TELEOP = ["--teleop.type=msci_scripted_leader", "--teleop.id=leader"]
@@ -87,25 +96,85 @@ def workflow(tmp_path_factory):
     work = tmp_path_factory.mktemp("sim_arm")
     dataset = ["--dataset.repo_id=local/sim_arm_demo", f"--dataset.root={work / 'data'}"]
     run = partial(run_cli, cwd=work, env={"HF_LEROBOT_HOME": str(work / "home")}, timeout=600)
-    logs = {"record": run([str(BIN / "lerobot-record"), *ROBOT, *SAFETY, *TELEOP, *dataset, "--dataset.num_episodes=2",
-                           "--dataset.episode_time_s=3", "--dataset.reset_time_s=0", f"--dataset.fps={FPS}",
-                           "--dataset.single_task=reach the cube", "--dataset.push_to_hub=false",
-                           "--display_data=false", "--play_sounds=false"]).output}
-    logs["replay"] = run([str(BIN / "lerobot-replay"), *ROBOT, f"--robot.action_log_path={work / 'replay.jsonl'}",
-                          *dataset, "--dataset.episode=1", "--play_sounds=false"]).output
-    logs["train"] = run([str(BIN / "lerobot-train"), *dataset, "--policy.type=msci", "--policy.push_to_hub=false",
-                         # One observation frame, so that the same policy also runs under Real-Time Chunking.
-                         "--policy.device=cpu", *SMALL_NETWORK_ARGS, "--policy.n_obs_steps=1", "--steps=6", "--batch_size=4", "--save_freq=6",
-                         "--log_freq=3", "--num_workers=0", "--wandb.enable=false",
-                         f"--output_dir={work / 'train'}"]).output
+    logs = {
+        "record": run(
+            [
+                str(BIN / "lerobot-record"),
+                *ROBOT,
+                *SAFETY,
+                *TELEOP,
+                *dataset,
+                "--dataset.num_episodes=2",
+                "--dataset.episode_time_s=3",
+                "--dataset.reset_time_s=0",
+                f"--dataset.fps={FPS}",
+                "--dataset.single_task=reach the cube",
+                "--dataset.push_to_hub=false",
+                "--display_data=false",
+                "--play_sounds=false",
+            ]
+        ).output
+    }
+    logs["replay"] = run(
+        [
+            str(BIN / "lerobot-replay"),
+            *ROBOT,
+            f"--robot.action_log_path={work / 'replay.jsonl'}",
+            *dataset,
+            "--dataset.episode=1",
+            "--play_sounds=false",
+        ]
+    ).output
+    logs["train"] = run(
+        [
+            str(BIN / "lerobot-train"),
+            *dataset,
+            "--policy.type=msci",
+            "--policy.push_to_hub=false",
+            # One observation frame, so that the same policy also runs under Real-Time Chunking.
+            "--policy.device=cpu",
+            *SMALL_NETWORK_ARGS,
+            "--policy.n_obs_steps=1",
+            "--steps=6",
+            "--batch_size=4",
+            "--save_freq=6",
+            "--log_freq=3",
+            "--num_workers=0",
+            "--wandb.enable=false",
+            f"--output_dir={work / 'train'}",
+        ]
+    ).output
     policy = work / "train" / "checkpoints" / "last" / "pretrained_model"
-    logs["rollout"] = run([str(BIN / "lerobot-rollout"), "--strategy.type=base", f"--policy.path={policy}", *ROBOT,
-                           *SAFETY, f"--robot.action_log_path={work / 'rollout.jsonl'}", "--task=reach the cube",
-                           "--duration=3", f"--fps={FPS}", "--play_sounds=false"]).output
-    logs["rollout_rtc"] = run([str(BIN / "lerobot-rollout"), "--strategy.type=base", "--inference.type=rtc",
-                               "--inference.rtc.execution_horizon=8", f"--policy.path={policy}", *ROBOT, *SAFETY,
-                               f"--robot.action_log_path={work / 'rollout_rtc.jsonl'}", "--task=reach the cube",
-                               "--duration=3", f"--fps={FPS}", "--play_sounds=false"]).output
+    logs["rollout"] = run(
+        [
+            str(BIN / "lerobot-rollout"),
+            "--strategy.type=base",
+            f"--policy.path={policy}",
+            *ROBOT,
+            *SAFETY,
+            f"--robot.action_log_path={work / 'rollout.jsonl'}",
+            "--task=reach the cube",
+            "--duration=3",
+            f"--fps={FPS}",
+            "--play_sounds=false",
+        ]
+    ).output
+    logs["rollout_rtc"] = run(
+        [
+            str(BIN / "lerobot-rollout"),
+            "--strategy.type=base",
+            "--inference.type=rtc",
+            "--inference.rtc.execution_horizon=8",
+            f"--policy.path={policy}",
+            *ROBOT,
+            *SAFETY,
+            f"--robot.action_log_path={work / 'rollout_rtc.jsonl'}",
+            "--task=reach the cube",
+            "--duration=3",
+            f"--fps={FPS}",
+            "--play_sounds=false",
+        ]
+    ).output
     return work, logs
 
 
@@ -128,13 +197,20 @@ def test_replay_sends_the_recorded_actions(workflow):
     work, _ = workflow
     dataset = LeRobotDataset("local/sim_arm_demo", root=work / "data", episodes=[1])
     recorded = np.stack([dataset[i]["action"].numpy() for i in range(len(dataset))])
-    replayed = np.array([[step[f"{j}.pos"] for j in JOINTS] for step in map(json.loads, open(work / "replay.jsonl"))])
+    replayed = np.array(
+        [
+            [step[f"{j}.pos"] for j in JOINTS]
+            for step in map(json.loads, (work / "replay.jsonl").read_text().splitlines())
+        ]
+    )
     np.testing.assert_allclose(replayed, recorded, atol=1e-3)
 
 
 def test_train_checkpoint_is_an_msci_policy(workflow):
     work, _ = workflow
-    config = json.loads((work / "train" / "checkpoints" / "last" / "pretrained_model" / "config.json").read_text())
+    config = json.loads(
+        (work / "train" / "checkpoints" / "last" / "pretrained_model" / "config.json").read_text()
+    )
     assert config["type"] == "msci"
     assert set(config["input_features"]) == {"observation.state", "observation.images.front"}
 
@@ -144,10 +220,12 @@ def test_rollout_drives_the_arm_with_the_policy(workflow, engine):
     work, logs = workflow
     assert "Rollout finished" in logs[engine]
     assert "RTC inference error" not in logs[engine]
-    actions = [json.loads(line) for line in open(work / f"{engine}.jsonl")]
+    actions = [json.loads(line) for line in (work / f"{engine}.jsonl").read_text().splitlines()]
     # About 3 s at 10 fps of policy actions (then LeRobot returns the arm to its start pose).
     assert len(actions) >= 20
     for action in actions:
         assert set(action) == {f"{j}.pos" for j in JOINTS}
-        assert all(JOINT_RANGES[k.removesuffix(".pos")][0] <= v <= JOINT_RANGES[k.removesuffix(".pos")][1]
-                   for k, v in action.items())
+        assert all(
+            JOINT_RANGES[k.removesuffix(".pos")][0] <= v <= JOINT_RANGES[k.removesuffix(".pos")][1]
+            for k, v in action.items()
+        )

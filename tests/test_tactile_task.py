@@ -4,14 +4,22 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
-
 from lerobot.envs.configs import EnvConfig
 from lerobot.envs.utils import env_to_policy_features, preprocess_observation
+
 from lerobot_policy_msci.envs import TACTILE_PLACE_GYM_ID
 from lerobot_policy_msci.envs.configs import MsciTactilePlaceEnvConfig
 from lerobot_policy_msci.envs.record_demos import record_tactile_place, tactile_place_features
-from lerobot_policy_msci.envs.tactile_place import (BUMP_SPACING, PAD_HALF_WIDTH, TAXELS, TARGET_Y, tactile_forces,
-                                                    tactile_image, tactile_pad_xml, tactile_sensor_xml)
+from lerobot_policy_msci.envs.tactile_place import (
+    BUMP_SPACING,
+    PAD_HALF_WIDTH,
+    TARGET_Y,
+    TAXELS,
+    tactile_forces,
+    tactile_image,
+    tactile_pad_xml,
+    tactile_sensor_xml,
+)
 from lerobot_policy_msci.envs.tactile_place_expert import TactilePlaceExpert
 
 TAXEL_CENTRES = -PAD_HALF_WIDTH + BUMP_SPACING * (np.arange(TAXELS) + 0.5)
@@ -65,8 +73,9 @@ def test_observations_map_to_the_env_type_features(env):
     assert set(obs["pixels"]) == {"front", "tactile_left", "tactile_right"}
     assert all(image.dtype == np.uint8 for image in obs["pixels"].values())
 
-    batch = preprocess_observation({"agent_pos": obs["agent_pos"][None],
-                                    "pixels": {k: v[None] for k, v in obs["pixels"].items()}})
+    batch = preprocess_observation(
+        {"agent_pos": obs["agent_pos"][None], "pixels": {k: v[None] for k, v in obs["pixels"].items()}}
+    )
     expected = {k: ft for k, ft in env_to_policy_features(cfg).items() if k != "action"}
     assert {k: tuple(v.shape[1:]) for k, v in batch.items()} == {k: ft.shape for k, ft in expected.items()}
     assert expected["observation.images.front"].shape == (3, 96, 96)
@@ -89,7 +98,7 @@ def test_hidden_box_properties_are_random_and_reach_the_physics(env):
         assert model.body_mass[box] == inner.box_mass and model.geom_friction[geom, 0] == inner.box_friction
         assert inner.box_pose()[0][2] == pytest.approx(inner.box_half_size[2])
         drawn.append((*inner.box_half_size, inner.box_mass, inner.box_friction))
-    assert all(a != b for a, b in zip(*drawn))
+    assert all(a != b for a, b in zip(*drawn, strict=True))
 
 
 def test_env_config_validates_its_fields():
@@ -115,7 +124,7 @@ def test_success_needs_the_box_released_on_a_target(env):
     box = inner.model.joint("box").qposadr[0]
     half_z = inner.box_half_size[2]
     for offset, expected in [(0.003, True), (0.008, False)]:
-        inner.data.qpos[box:box + 7] = [offset, -TARGET_Y, half_z, 1, 0, 0, 0]
+        inner.data.qpos[box : box + 7] = [offset, -TARGET_Y, half_z, 1, 0, 0, 0]
         inner.data.qvel[:] = 0
         mujoco.mj_forward(inner.model, inner.data)
         assert inner.is_success() is expected, offset
@@ -158,7 +167,9 @@ def test_expert_succeeds_on_fixed_seeds_with_both_targets(demos):
     dataset = LeRobotDataset("local/msci_tactile_place", root=root)
     ends = dataset.meta.episodes["dataset_to_index"]
     final_hand_y = [float(dataset[int(end) - 1]["observation.state"][1]) for end in ends]
-    assert {np.sign(y) for y in final_hand_y} == {-1.0, 1.0} and all(abs(abs(y) - TARGET_Y) < 0.02 for y in final_hand_y)
+    assert {np.sign(y) for y in final_hand_y} == {-1.0, 1.0} and all(
+        abs(abs(y) - TARGET_Y) < 0.02 for y in final_hand_y
+    )
 
 
 def test_recorded_dataset_has_the_env_type_features(demos):
@@ -173,7 +184,9 @@ def test_recorded_dataset_has_the_env_type_features(demos):
         assert tuple(dataset.meta.features[key]["shape"]) == tuple(feature["shape"])
     policy_features = env_to_policy_features(cfg)
     item = dataset[0]
-    assert {k: tuple(item[k].shape) for k in policy_features} == {k: ft.shape for k, ft in policy_features.items()}
+    assert {k: tuple(item[k].shape) for k in policy_features} == {
+        k: ft.shape for k, ft in policy_features.items()
+    }
     # The pads touch nothing at the start and hold the box in the episode's middle.
     assert float(item["observation.images.tactile_left"][0].max()) == 0
     assert max(float(dataset[i]["observation.images.tactile_left"][0].max()) for i in range(20, 40)) > 0
@@ -185,12 +198,16 @@ def test_msci_routes_the_env_tactile_images_to_its_tactile_resnet(env):
     from msci_bench.tiny_policy import msci_policy
 
     features = env_to_policy_features(MsciTactilePlaceEnvConfig())
-    policy = msci_policy({k: ft for k, ft in features.items() if k != "action"},
-                         features["action"].shape[0]).eval()
-    assert policy.model.obs_encoder.image_modalities == {"observation.images.front": "vision",
-                                                         "observation.images.tactile_left": "tactile",
-                                                         "observation.images.tactile_right": "tactile"}
+    policy = msci_policy(
+        {k: ft for k, ft in features.items() if k != "action"}, features["action"].shape[0]
+    ).eval()
+    assert policy.model.obs_encoder.image_modalities == {
+        "observation.images.front": "vision",
+        "observation.images.tactile_left": "tactile",
+        "observation.images.tactile_right": "tactile",
+    }
     obs, _ = env.reset(seed=0)
-    batch = preprocess_observation({"agent_pos": obs["agent_pos"][None],
-                                    "pixels": {k: v[None] for k, v in obs["pixels"].items()}})
+    batch = preprocess_observation(
+        {"agent_pos": obs["agent_pos"][None], "pixels": {k: v[None] for k, v in obs["pixels"].items()}}
+    )
     assert policy.select_action(batch).shape == (1, 4)

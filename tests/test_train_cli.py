@@ -4,18 +4,21 @@ import re
 import shutil
 
 import pytest
-from safetensors.torch import load_file
-
 from msci_bench.runs import BIN, run_cli
 from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
+from safetensors.torch import load_file
 
 AGA_METRICS = ["loss_fm", "loss_mc", "alpha1", "alpha2", "aga_c", "grad_cos", "grad_norm_fm", "grad_norm_mc"]
 
 
 def _run(args, cwd, home):
     """lerobot-train's output; fails the test with its tail unless it exits 0."""
-    return run_cli([str(BIN / "lerobot-train"), *args], cwd=cwd, timeout=600,
-                   env={"HF_LEROBOT_HOME": str(home), "WANDB_MODE": "disabled"}).output
+    return run_cli(
+        [str(BIN / "lerobot-train"), *args],
+        cwd=cwd,
+        timeout=600,
+        env={"HF_LEROBOT_HOME": str(home), "WANDB_MODE": "disabled"},
+    ).output
 
 
 def _last_metric(log, name):
@@ -28,10 +31,22 @@ def _last_metric(log, name):
 def trained_run(state_image_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("train") / "run"
     home = out.parent / "home"
-    args = [f"--dataset.repo_id={state_image_dataset.repo_id}", f"--dataset.root={state_image_dataset.root}",
-            "--policy.type=msci", "--policy.push_to_hub=false", "--policy.device=cpu", "--policy.aga_n_start=8",
-            *SMALL_NETWORK_ARGS, "--steps=24", "--batch_size=4", "--save_freq=12", "--log_freq=4", "--num_workers=0",
-            "--wandb.enable=false", f"--output_dir={out}"]
+    args = [
+        f"--dataset.repo_id={state_image_dataset.repo_id}",
+        f"--dataset.root={state_image_dataset.root}",
+        "--policy.type=msci",
+        "--policy.push_to_hub=false",
+        "--policy.device=cpu",
+        "--policy.aga_n_start=8",
+        *SMALL_NETWORK_ARGS,
+        "--steps=24",
+        "--batch_size=4",
+        "--save_freq=12",
+        "--log_freq=4",
+        "--num_workers=0",
+        "--wandb.enable=false",
+        f"--output_dir={out}",
+    ]
     log = _run(args, out.parent, home)
     # Batch 4 divides the 92 usable frames (4 episodes x (30 - drop_n_last_frames 7)), so every batch is
     # full: LeRobot 0.6.1 places a resumed run's data by step x batch size, which is off by the short
@@ -50,8 +65,13 @@ def test_train_logs_aga_metrics_and_writes_checkpoints(trained_run):
     assert _last_metric(log, "aga_pcgrad") == 0.0
     for step in ("000012", "000024"):
         model_dir = out / "checkpoints" / step / "pretrained_model"
-        for name in ("model.safetensors", "config.json", "train_config.json", "policy_preprocessor.json",
-                     "policy_postprocessor.json"):
+        for name in (
+            "model.safetensors",
+            "config.json",
+            "train_config.json",
+            "policy_preprocessor.json",
+            "policy_postprocessor.json",
+        ):
             assert (model_dir / name).is_file(), f"{step}/{name} missing"
         assert (out / "checkpoints" / step / "training_state" / "optimizer_state.safetensors").is_file()
     weights = load_file(out / "checkpoints" / "000024" / "pretrained_model" / "model.safetensors")
@@ -76,8 +96,10 @@ def test_resume_continues_from_saved_aga_state(trained_run):
     assert not different, different
     assert int(resumed["aga.step"]) == 24 and int(resumed["training_step"]) == 24
     assert (resumed["model.codebook.entries"] == mid["model.codebook.entries"]).all()
+
     # The loss curve continues where it left off: the same values at the same steps.
     def curve(text):
         return dict(re.findall(r"\bstep:(\d+) .*?\bloss:([0-9.]+)", text))
+
     resumed_curve, first_curve = curve(log), curve(first_log)
     assert resumed_curve and all(first_curve[step] == loss for step, loss in resumed_curve.items())

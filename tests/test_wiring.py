@@ -8,13 +8,18 @@ import tomllib
 from pathlib import Path
 
 import torch
-
-import lerobot_policy_msci
 from lerobot.configs import PreTrainedConfig
 from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
-from lerobot.policies.factory import get_policy_class, make_policy, make_policy_config, make_pre_post_processors
-from lerobot_policy_msci import MsciConfig, MsciPolicy, make_msci_pre_post_processors
+from lerobot.policies.factory import (
+    get_policy_class,
+    make_policy,
+    make_policy_config,
+    make_pre_post_processors,
+)
 from msci_bench.tiny_policy import msci_config
+
+import lerobot_policy_msci
+from lerobot_policy_msci import MsciConfig, MsciPolicy, make_msci_pre_post_processors
 
 ROOT = Path(__file__).parents[1]
 NAME = "msci"
@@ -35,7 +40,10 @@ def test_name_is_spelled_identically_everywhere():
     assert make_msci_pre_post_processors.__name__ == f"make_{NAME}_pre_post_processors"
     assert MsciConfig.__name__.removesuffix("Config") + "Policy" == MsciPolicy.__name__
     assert MsciConfig.__module__.replace("configuration_", "modeling_") == MsciPolicy.__module__
-    assert MsciConfig.__module__.replace("configuration_", "processor_") == make_msci_pre_post_processors.__module__
+    assert (
+        MsciConfig.__module__.replace("configuration_", "processor_")
+        == make_msci_pre_post_processors.__module__
+    )
 
 
 def test_factory_resolves_the_classes():
@@ -103,8 +111,13 @@ def test_processors_normalize_actions_to_unit_range(state_image_dataset):
     make_policy(cfg, ds_meta=meta)
     pre, post = make_pre_post_processors(cfg, dataset_stats=meta.stats)
     stats = meta.stats["action"]
-    frame = {"observation.state": torch.zeros(4), "observation.images.cam": torch.rand(3, 32, 32),
-             "action": torch.as_tensor(stats["max"], dtype=torch.float32)}
+    frame = {
+        "observation.state": torch.zeros(4),
+        "observation.images.cam": torch.rand(3, 32, 32),
+        "action": torch.as_tensor(stats["max"], dtype=torch.float32),
+    }
     out = pre(frame)
     torch.testing.assert_close(out["action"], torch.ones(1, 2))
-    torch.testing.assert_close(post(torch.ones(1, 2)), torch.as_tensor(stats["max"], dtype=torch.float32)[None])
+    torch.testing.assert_close(
+        post(torch.ones(1, 2)), torch.as_tensor(stats["max"], dtype=torch.float32)[None]
+    )

@@ -29,8 +29,11 @@ def measure(policy, make_frame: Callable[[], dict], chunks: int) -> dict:
                 elapsed = (time.perf_counter() - start) * 1000
                 (chunk_ms if call == 0 else queue_ms).append(elapsed)
     n = policy.config.n_action_steps
-    return {"chunk_ms": chunk_ms, "queue_ms": queue_ms,
-            "amortised_ms": (sum(chunk_ms) + sum(queue_ms)) / (len(chunk_ms) * n)}
+    return {
+        "chunk_ms": chunk_ms,
+        "queue_ms": queue_ms,
+        "amortised_ms": (sum(chunk_ms) + sum(queue_ms)) / (len(chunk_ms) * n),
+    }
 
 
 def load_checkpoint(checkpoint: Path, overrides: Sequence[str] = ()):
@@ -46,6 +49,8 @@ def checkpoint_latency(checkpoint: Path, overrides: Sequence[str], chunks: int) 
     policy = load_checkpoint(checkpoint, overrides)
     shapes = {key: tuple(ft.shape) for key, ft in policy.config.input_features.items()}
     generator = torch.Generator().manual_seed(0)
-    result = measure(policy, lambda: {k: torch.rand(1, *s, generator=generator) for k, s in shapes.items()}, chunks)
+    result = measure(
+        policy, lambda: {k: torch.rand(1, *s, generator=generator) for k, s in shapes.items()}, chunks
+    )
     result["parameters"] = sum(p.numel() for p in policy.parameters())
     return result

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import platform
 from collections.abc import Mapping, Sequence
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import torch
@@ -17,7 +17,7 @@ def header_lines(title: str, smoke: bool, command: str, budget: list[str]) -> li
     return [
         f"# {title}{' (smoke run: not a measurement)' if smoke else ''}",
         "",
-        f"- date: {datetime.now(timezone.utc).isoformat(timespec='seconds')}",
+        f"- date: {datetime.now(UTC).isoformat(timespec='seconds')}",
         f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
         f"{torch.get_num_threads()} torch threads, torch {torch.__version__}, "
         f"{'CUDA ' + torch.cuda.get_device_name() if torch.cuda.is_available() else 'CPU only'}",
@@ -44,15 +44,26 @@ def _pyplot():
     return plt
 
 
-def bar_chart(values: Mapping[str, float], errors: Mapping[str, tuple[float, float]] | None, ylabel: str,
-              title: str, path: Path, log_y: bool = False, ylim: tuple[float, float] | None = None) -> None:
+def bar_chart(
+    values: Mapping[str, float],
+    errors: Mapping[str, tuple[float, float]] | None,
+    ylabel: str,
+    title: str,
+    path: Path,
+    log_y: bool = False,
+    ylim: tuple[float, float] | None = None,
+) -> None:
     """One bar per key; ``errors`` gives each bar's whisker as (below, above) its top, e.g. (0, p95 − median)
     for a latency or (std, std) for a mean over seeds."""
     plt = _pyplot()
     names = list(values)
     fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(names)), 5))
-    ax.bar(range(len(names)), [values[n] for n in names],
-           yerr=[[errors[n][0] for n in names], [errors[n][1] for n in names]] if errors else None, capsize=4)
+    ax.bar(
+        range(len(names)),
+        [values[n] for n in names],
+        yerr=[[errors[n][0] for n in names], [errors[n][1] for n in names]] if errors else None,
+        capsize=4,
+    )
     ax.set_xticks(range(len(names)), names, rotation=30 if len(names) > 5 else 15, ha="right")
     if log_y:
         ax.set_yscale("log")
@@ -87,9 +98,16 @@ def log_dodged_xs(series_xs: Sequence[Sequence[float]]) -> list[list[float]]:
     return [[dodged(i, x) for x in xs] for i, xs in enumerate(series_xs)]
 
 
-def line_chart(series: Mapping[str, tuple[Sequence[float], Sequence[float], Sequence[float]]], xlabel: str,
-               ylabel: str, title: str, path: Path, log_x: bool = False, ylim: tuple[float, float] | None = None,
-               log_y: bool = False) -> None:
+def line_chart(
+    series: Mapping[str, tuple[Sequence[float], Sequence[float], Sequence[float]]],
+    xlabel: str,
+    ylabel: str,
+    title: str,
+    path: Path,
+    log_x: bool = False,
+    ylim: tuple[float, float] | None = None,
+    log_y: bool = False,
+) -> None:
     """``series`` maps a label to (xs, means, stds); each series has x values of its own. On a log x axis
     points that several series share an x at are dodged sideways by a few percent (``log_dodged_xs``);
     the ticks stay at the true x."""
@@ -98,7 +116,7 @@ def line_chart(series: Mapping[str, tuple[Sequence[float], Sequence[float], Sequ
     xs_per_series = [xs for xs, _, _ in series.values()]
     all_xs = sorted({x for xs in xs_per_series for x in xs})
     drawn_xs = log_dodged_xs(xs_per_series) if log_x else xs_per_series
-    for drawn, (label, (_, means, stds)) in zip(drawn_xs, series.items()):
+    for drawn, (label, (_, means, stds)) in zip(drawn_xs, series.items(), strict=True):
         ax.errorbar(drawn, means, yerr=stds, marker="o", capsize=3, label=label)
     if log_x:
         ax.set_xscale("log")
@@ -125,8 +143,12 @@ def grouped_bar_chart(groups: Mapping[str, Mapping[str, float]], ylabel: str, ti
     width = 0.8 / len(bars)
     fig, ax = plt.subplots(figsize=(max(6, 1.5 * len(names)), 4))
     for j, bar in enumerate(bars):
-        ax.bar([i + (j - (len(bars) - 1) / 2) * width for i in range(len(names))], [groups[n][bar] for n in names],
-               width, label=bar)
+        ax.bar(
+            [i + (j - (len(bars) - 1) / 2) * width for i in range(len(names))],
+            [groups[n][bar] for n in names],
+            width,
+            label=bar,
+        )
     ax.set_xticks(range(len(names)), names)
     ax.set_ylabel(ylabel)
     ax.set_ylim(0, 1.05)

@@ -23,7 +23,8 @@ def one_sided_fisher_p(successes_a: int, episodes_a: int, successes_b: int, epis
     pooled = successes_a + successes_b
     tail = range(successes_a, min(episodes_a, pooled) + 1)
     return sum(math.comb(episodes_a, k) * math.comb(episodes_b, pooled - k) for k in tail) / math.comb(
-        episodes_a + episodes_b, pooled)
+        episodes_a + episodes_b, pooled
+    )
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -47,8 +48,15 @@ def trains_with_aga(train_args: tuple[str, ...]) -> bool:
     return policy_config((*MSCI_SIZE, *train_args)).use_aga
 
 
-def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, latencies: dict, seeds: list[int],
-                 metric_names: list[str], extra_train_args: tuple[str, ...] = ()) -> list[str]:
+def target_lines(
+    methods: dict[str, Method],
+    trained: dict,
+    evaluated: dict,
+    latencies: dict,
+    seeds: list[int],
+    metric_names: list[str],
+    extra_train_args: tuple[str, ...] = (),
+) -> list[str]:
     """The project's targets (issue 4), each reported as met or missed from this run's numbers, for every msci
     objective in the suite (the methods named msci*: `make demo`'s objective stands in for msci in the
     baselines suite). Success targets are checked on every metric of the task; one where both sides are 0
@@ -56,6 +64,7 @@ def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, lat
     one-sided Fisher p of the difference. "Touch helps" claims a gain, so it is met only beyond noise (p <
     SIGNIFICANCE). The AGA step cost is checked only for methods that train with AGA, with the invocation's
     ``extra_train_args`` (`--train-arg`, which come last) applied."""
+
     def has(name: str, label: str) -> bool:
         return name in methods and any(v.label == label for v in methods[name].variants)
 
@@ -67,8 +76,9 @@ def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, lat
         runs = [evaluated[(name, label, s)] for s in seeds]
         return round(sum(r[metric] * r["n_episodes"] for r in runs)), sum(r["n_episodes"] for r in runs)
 
-    def compare(text: str, a: tuple[str, str], b: tuple[str, str], margin: float,
-                superiority: bool = False) -> tuple[str, str]:
+    def compare(
+        text: str, a: tuple[str, str], b: tuple[str, str], margin: float, superiority: bool = False
+    ) -> tuple[str, str]:
         """a's scores against b's on every metric. A non-inferiority claim (a >= b - margin) is judged on the
         means; a superiority claim (a > b) is met only where every success rate is higher with one-sided
         Fisher p < SIGNIFICANCE on the pooled episodes, and missed only where b's is higher by that test."""
@@ -86,7 +96,9 @@ def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, lat
         if not any(a_scores.values()) and not any(b_scores.values()):
             return "not shown (both 0 on every metric)", line
         if not superiority:
-            return ("met" if all(a_scores[m] >= b_scores[m] - margin for m in metric_names) else "**missed**"), line
+            return (
+                "met" if all(a_scores[m] >= b_scores[m] - margin for m in metric_names) else "**missed**"
+            ), line
         if p_higher and all(p < SIGNIFICANCE for p in p_higher.values()):
             return "met", line
         if any(p < SIGNIFICANCE for p in p_lower.values()):
@@ -102,20 +114,43 @@ def target_lines(methods: dict[str, Method], trained: dict, evaluated: dict, lat
     checks = []
     for msci in (name for name in methods if name.startswith("msci") and has(name, "1 NFE")):
         if has("shortcut", "1 NFE"):
-            checks.append(compare(f"{msci} 1 NFE >= Shortcut 1 NFE", (msci, "1 NFE"), ("shortcut", "1 NFE"), 0.0))
+            checks.append(
+                compare(f"{msci} 1 NFE >= Shortcut 1 NFE", (msci, "1 NFE"), ("shortcut", "1 NFE"), 0.0)
+            )
         if has("diffusion", "DDPM 100"):
-            checks.append(compare(f"{msci} 1 NFE within 2 points of diffusion DDPM 100", (msci, "1 NFE"),
-                                  ("diffusion", "DDPM 100"), 0.02))
+            checks.append(
+                compare(
+                    f"{msci} 1 NFE within 2 points of diffusion DDPM 100",
+                    (msci, "1 NFE"),
+                    ("diffusion", "DDPM 100"),
+                    0.02,
+                )
+            )
             ratio = median_chunk("diffusion", "DDPM 100") / median_chunk(msci, "1 NFE")
-            checks.append(("met" if ratio >= 30 else "**missed**",
-                           f"{msci} chunk latency >= 30x lower than diffusion DDPM 100: {ratio:.0f}x"))
+            checks.append(
+                (
+                    "met" if ratio >= 30 else "**missed**",
+                    f"{msci} chunk latency >= 30x lower than diffusion DDPM 100: {ratio:.0f}x",
+                )
+            )
         if "flow_matching" in methods and trains_with_aga((*methods[msci].train_args, *extra_train_args)):
             ratio = mean_update_s(msci) / mean_update_s("flow_matching")
-            checks.append(("met" if ratio <= 2.5 else "**missed**",
-                           f"{msci}: an AGA training step <= 2.5x a plain flow-matching step: {ratio:.2f}x"))
+            checks.append(
+                (
+                    "met" if ratio <= 2.5 else "**missed**",
+                    f"{msci}: an AGA training step <= 2.5x a plain flow-matching step: {ratio:.2f}x",
+                )
+            )
     if has("vision_tactile", "1 NFE") and has("vision_only", "1 NFE"):
-        checks.append(compare("touch helps: vision + tactile > vision only", ("vision_tactile", "1 NFE"),
-                              ("vision_only", "1 NFE"), 0.0, superiority=True))
+        checks.append(
+            compare(
+                "touch helps: vision + tactile > vision only",
+                ("vision_tactile", "1 NFE"),
+                ("vision_only", "1 NFE"),
+                0.0,
+                superiority=True,
+            )
+        )
     if not checks:
         return []
     return ["## Targets", "", *[f"- {verdict}: {text}" for verdict, text in checks], ""]

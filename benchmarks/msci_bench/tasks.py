@@ -22,26 +22,39 @@ class Task:
 
 # Sync envs: 2 cores gain nothing from 10 worker processes. Small renders: lerobot-eval always renders 10
 # episodes to video, in software GL here.
-KITCHEN_ENV_ARGS = ("--env.type=msci_kitchen", "--env.render_width=96", "--env.render_height=96",
-                    "--eval.use_async_envs=false")
+KITCHEN_ENV_ARGS = (
+    "--env.type=msci_kitchen",
+    "--env.render_width=96",
+    "--env.render_height=96",
+    "--eval.use_async_envs=false",
+)
 # The Kitchen tasks and the subtasks an episode needs (the metrics are p1..p<that>).
 KITCHEN_SUBTASKS = {"kitchen": len(SUBTASKS), "kitchen_one_subtask": 1}
 TASKS = {
     "kitchen": Task(("--task", "kitchen"), KITCHEN_ENV_ARGS, "p4", 450),
     # Any one of the four subtasks, the expert's random pick: `make demo`'s task. At the CPU budgets measured
     # the four-subtask chain leaves every method at p2 near 0, so only its p1 tells them apart.
-    "kitchen_one_subtask": Task(("--task", "kitchen", "--num-subtasks", "1"),
-                                (*KITCHEN_ENV_ARGS, "--env.num_subtasks=1"), "p1", 200),
+    "kitchen_one_subtask": Task(
+        ("--task", "kitchen", "--num-subtasks", "1"), (*KITCHEN_ENV_ARGS, "--env.num_subtasks=1"), "p1", 200
+    ),
     # Plotted by mean max coverage: at the budgets measured no PushT policy succeeds (coverage > 0.95), and
     # coverage still tells them apart.
-    "pusht": Task(("--task", "pusht", "--obs-type", "environment_state_agent_pos"),
-                  ("--env.type=pusht", "--env.obs_type=environment_state_agent_pos", "--eval.use_async_envs=false"),
-                  "max_coverage", 300),
+    "pusht": Task(
+        ("--task", "pusht", "--obs-type", "environment_state_agent_pos"),
+        ("--env.type=pusht", "--env.obs_type=environment_state_agent_pos", "--eval.use_async_envs=false"),
+        "max_coverage",
+        300,
+    ),
     # lr 1e-4 (msci's default): at 5e-4 the camera's ResNet-18, trained from scratch, maps every image to the
     # same features within 250 steps and never recovers
     # (benchmarks/results/vision_sensitivity/vision_sensitivity_lr.md).
-    "tactile_place": Task(("--task", "tactile_place"), ("--env.type=msci_tactile_place", "--eval.use_async_envs=false"),
-                          "success", 200, lr=1e-4),
+    "tactile_place": Task(
+        ("--task", "tactile_place"),
+        ("--env.type=msci_tactile_place", "--eval.use_async_envs=false"),
+        "success",
+        200,
+        lr=1e-4,
+    ),
 }
 # Metrics that are a mean over episodes rather than a fraction of them: no success count to test.
 MEAN_METRICS = {"max_coverage"}

@@ -11,28 +11,46 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot_policy_msci import MsciConfig, MsciPolicy
 
 # A forward pass in milliseconds on a CPU.
-TINY_NETWORK = {"hidden_dim": 32, "num_heads": 2, "num_encoder_layers": 1, "obs_token_dim": 32,
-                "fusion_num_layers": 1, "fusion_num_heads": 2}
+TINY_NETWORK = {
+    "hidden_dim": 32,
+    "num_heads": 2,
+    "num_encoder_layers": 1,
+    "obs_token_dim": 32,
+    "fusion_num_layers": 1,
+    "fusion_num_heads": 2,
+}
 # MsciConfig's own sizes.
 DEFAULT_NETWORK: dict = {}
 # A lerobot-train run of a few steps in seconds on a CPU.
-SMALL_NETWORK_ARGS = ("--policy.hidden_dim=64", "--policy.num_heads=4", "--policy.num_encoder_layers=1",
-                      "--policy.obs_token_dim=64", "--policy.fusion_num_layers=1", "--policy.codebook_size=64")
+SMALL_NETWORK_ARGS = (
+    "--policy.hidden_dim=64",
+    "--policy.num_heads=4",
+    "--policy.num_encoder_layers=1",
+    "--policy.obs_token_dim=64",
+    "--policy.fusion_num_layers=1",
+    "--policy.codebook_size=64",
+)
 
 Shapes = Mapping[str, tuple[int, ...] | PolicyFeature]
 
 
-def msci_config(inputs: Shapes | None = None, action_dim: int | None = None, network: Mapping = TINY_NETWORK,
-                **overrides) -> MsciConfig:
+def msci_config(
+    inputs: Shapes | None = None, action_dim: int | None = None, network: Mapping = TINY_NETWORK, **overrides
+) -> MsciConfig:
     """An MsciConfig on the CPU with these input features and an action of ``action_dim``: a shape of three
     dimensions is an image (C, H, W), any other a state; a `PolicyFeature` is taken as it is. Without them,
     `make_policy` fills the features in from a dataset, as lerobot-train does. ``network``'s sizes, then
     ``overrides``, replace MsciConfig's defaults."""
-    features = {key: shape if isinstance(shape, PolicyFeature)
-                else PolicyFeature(FeatureType.VISUAL if len(shape) == 3 else FeatureType.STATE, tuple(shape))
-                for key, shape in (inputs or {}).items()}
+    features = {
+        key: shape
+        if isinstance(shape, PolicyFeature)
+        else PolicyFeature(FeatureType.VISUAL if len(shape) == 3 else FeatureType.STATE, tuple(shape))
+        for key, shape in (inputs or {}).items()
+    }
     action = {} if action_dim is None else {"action": PolicyFeature(FeatureType.ACTION, (action_dim,))}
-    return MsciConfig(device="cpu", input_features=features, output_features=action, **{**network, **overrides})
+    return MsciConfig(
+        device="cpu", input_features=features, output_features=action, **{**network, **overrides}
+    )
 
 
 def msci_policy(inputs: Shapes, action_dim: int, network: Mapping = TINY_NETWORK, **overrides) -> MsciPolicy:

@@ -36,14 +36,20 @@ class MsciKitchenEnvConfig(EnvConfig):
     num_subtasks: int = len(SUBTASKS)
     render_width: int = 224
     render_height: int = 224
-    features: dict[str, PolicyFeature] = field(default_factory=lambda: {
-        ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(9,)),
-        "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(9,)),
-        "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(21,)),
-    })
-    features_map: dict[str, str] = field(default_factory=lambda: {
-        ACTION: ACTION, "agent_pos": OBS_STATE, "environment_state": OBS_ENV_STATE,
-    })
+    features: dict[str, PolicyFeature] = field(
+        default_factory=lambda: {
+            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(9,)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(9,)),
+            "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(21,)),
+        }
+    )
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {
+            ACTION: ACTION,
+            "agent_pos": OBS_STATE,
+            "environment_state": OBS_ENV_STATE,
+        }
+    )
 
     def __post_init__(self):
         if self.episode_length < 1:
@@ -51,7 +57,9 @@ class MsciKitchenEnvConfig(EnvConfig):
         if self.start_noise_rad < 0:
             raise ValueError(f"MsciKitchenEnvConfig.start_noise_rad must be >= 0; got {self.start_noise_rad}")
         if not 1 <= self.num_subtasks <= len(SUBTASKS):
-            raise ValueError(f"MsciKitchenEnvConfig.num_subtasks must be in 1..{len(SUBTASKS)}; got {self.num_subtasks}")
+            raise ValueError(
+                f"MsciKitchenEnvConfig.num_subtasks must be in 1..{len(SUBTASKS)}; got {self.num_subtasks}"
+            )
 
     @property
     def package_name(self) -> str:
@@ -63,9 +71,13 @@ class MsciKitchenEnvConfig(EnvConfig):
 
     @property
     def gym_kwargs(self) -> dict:
-        return {"max_episode_steps": self.episode_length, "start_noise_rad": self.start_noise_rad,
-                "num_subtasks": self.num_subtasks, "render_width": self.render_width,
-                "render_height": self.render_height}
+        return {
+            "max_episode_steps": self.episode_length,
+            "start_noise_rad": self.start_noise_rad,
+            "num_subtasks": self.num_subtasks,
+            "render_width": self.render_width,
+            "render_height": self.render_height,
+        }
 
 
 # The tactile place env's images (its `pixels` keys) and the policy features they arrive as.
@@ -107,32 +119,45 @@ class MsciTactilePlaceEnvConfig(EnvConfig):
     success_tolerance: float = 0.005
     tactile_full_scale_n: float = 0.3
     features: dict[str, PolicyFeature] = field(default_factory=dict)
-    features_map: dict[str, str] = field(default_factory=lambda: {
-        ACTION: ACTION, "agent_pos": OBS_STATE,
-        **{f"pixels/{name}": f"{OBS_IMAGES}.{name}" for name in TACTILE_PLACE_CAMERAS},
-    })
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {
+            ACTION: ACTION,
+            "agent_pos": OBS_STATE,
+            **{f"pixels/{name}": f"{OBS_IMAGES}.{name}" for name in TACTILE_PLACE_CAMERAS},
+        }
+    )
 
     def __post_init__(self):
         if self.episode_length < 1:
-            raise ValueError(f"MsciTactilePlaceEnvConfig.episode_length must be >= 1; got {self.episode_length}")
+            raise ValueError(
+                f"MsciTactilePlaceEnvConfig.episode_length must be >= 1; got {self.episode_length}"
+            )
         for name in ("observation_width", "observation_height", "render_width", "render_height"):
             if not 16 <= getattr(self, name) <= 512:
-                raise ValueError(f"MsciTactilePlaceEnvConfig.{name} must be in [16, 512] (the scene's offscreen "
-                                 f"buffer); got {getattr(self, name)}")
+                raise ValueError(
+                    f"MsciTactilePlaceEnvConfig.{name} must be in [16, 512] (the scene's offscreen "
+                    f"buffer); got {getattr(self, name)}"
+                )
         if self.success_tolerance <= 0:
-            raise ValueError(f"MsciTactilePlaceEnvConfig.success_tolerance must be > 0; got {self.success_tolerance}")
+            raise ValueError(
+                f"MsciTactilePlaceEnvConfig.success_tolerance must be > 0; got {self.success_tolerance}"
+            )
         if self.tactile_full_scale_n <= 0:
-            raise ValueError(f"MsciTactilePlaceEnvConfig.tactile_full_scale_n must be > 0; got "
-                             f"{self.tactile_full_scale_n}")
+            raise ValueError(
+                f"MsciTactilePlaceEnvConfig.tactile_full_scale_n must be > 0; got {self.tactile_full_scale_n}"
+            )
         from .tactile_place import TAXELS
 
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(4,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(4,)),
-            "pixels/front": PolicyFeature(type=FeatureType.VISUAL,
-                                          shape=(self.observation_height, self.observation_width, 3)),
-            **{f"pixels/{name}": PolicyFeature(type=FeatureType.VISUAL, shape=(TAXELS, TAXELS, 3))
-               for name in TACTILE_PLACE_CAMERAS[1:]},
+            "pixels/front": PolicyFeature(
+                type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
+            ),
+            **{
+                f"pixels/{name}": PolicyFeature(type=FeatureType.VISUAL, shape=(TAXELS, TAXELS, 3))
+                for name in TACTILE_PLACE_CAMERAS[1:]
+            },
         }
 
     @property
@@ -145,7 +170,12 @@ class MsciTactilePlaceEnvConfig(EnvConfig):
 
     @property
     def gym_kwargs(self) -> dict:
-        return {"max_episode_steps": self.episode_length, "observation_width": self.observation_width,
-                "observation_height": self.observation_height, "render_width": self.render_width,
-                "render_height": self.render_height, "success_tolerance": self.success_tolerance,
-                "tactile_full_scale_n": self.tactile_full_scale_n}
+        return {
+            "max_episode_steps": self.episode_length,
+            "observation_width": self.observation_width,
+            "observation_height": self.observation_height,
+            "render_width": self.render_width,
+            "render_height": self.render_height,
+            "success_tolerance": self.success_tolerance,
+            "tactile_full_scale_n": self.tactile_full_scale_n,
+        }

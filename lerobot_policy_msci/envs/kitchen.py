@@ -45,8 +45,14 @@ class MsciKitchenEnv(gym.Env):
     task = "Kitchen-v0"
     task_description = TASK_DESCRIPTION
 
-    def __init__(self, start_noise_rad: float = 0.03, render_width: int = 224, render_height: int = 224,
-                 render_mode: str = "rgb_array", num_subtasks: int = len(SUBTASKS)):
+    def __init__(
+        self,
+        start_noise_rad: float = 0.03,
+        render_width: int = 224,
+        render_height: int = 224,
+        render_mode: str = "rgb_array",
+        num_subtasks: int = len(SUBTASKS),
+    ):
         """The episode length is the TimeLimit that ``gym.make("msci/Kitchen-v0", max_episode_steps=...)``
         puts around this env (450 by default)."""
         import gymnasium_robotics
@@ -58,8 +64,13 @@ class MsciKitchenEnv(gym.Env):
         self.render_mode = render_mode
         self.start_noise_rad = start_noise_rad
         # The bare env, without its own TimeLimit: the one of this env's registration applies.
-        self.kitchen = gym.make("FrankaKitchen-v1", tasks_to_complete=list(SUBTASKS), render_mode=render_mode,
-                                width=render_width, height=render_height).unwrapped
+        self.kitchen = gym.make(
+            "FrankaKitchen-v1",
+            tasks_to_complete=list(SUBTASKS),
+            render_mode=render_mode,
+            width=render_width,
+            height=render_height,
+        ).unwrapped
         # Software (llvmpipe) rendering of this scene is slow; lerobot-eval renders 10 episodes to video.
         # Measured per 96x96 frame: 321 ms as shipped; 24 ms (31 ms at 224x224) with shadows off, the 4x
         # multisampled 2560x1920 offscreen buffer shrunk to the frame without multisampling, no reflections.
@@ -68,18 +79,26 @@ class MsciKitchenEnv(gym.Env):
         model.vis.global_.offwidth, model.vis.global_.offheight = render_width, render_height
         model.vis.quality.offsamples = 0
         model.mat_reflectance[:] = 0
-        self.observation_space = gym.spaces.Dict({
-            "agent_pos": gym.spaces.Box(-np.inf, np.inf, (ROBOT_QPOS.stop - ROBOT_QPOS.start,), np.float32),
-            "environment_state": gym.spaces.Box(-np.inf, np.inf, (OBJECT_QPOS.stop - OBJECT_QPOS.start,), np.float32),
-        })
+        self.observation_space = gym.spaces.Dict(
+            {
+                "agent_pos": gym.spaces.Box(
+                    -np.inf, np.inf, (ROBOT_QPOS.stop - ROBOT_QPOS.start,), np.float32
+                ),
+                "environment_state": gym.spaces.Box(
+                    -np.inf, np.inf, (OBJECT_QPOS.stop - OBJECT_QPOS.start,), np.float32
+                ),
+            }
+        )
         self.action_space = gym.spaces.Box(-1.0, 1.0, (9,), np.float32)
         self.completed: list[str] = []
 
     @staticmethod
     def split_observation(observation: np.ndarray) -> dict[str, np.ndarray]:
         """The env's 59-dim observation -> this env type's observation dict (also used by converters)."""
-        return {"agent_pos": np.asarray(observation[ROBOT_QPOS], np.float32),
-                "environment_state": np.asarray(observation[OBJECT_QPOS], np.float32)}
+        return {
+            "agent_pos": np.asarray(observation[ROBOT_QPOS], np.float32),
+            "environment_state": np.asarray(observation[OBJECT_QPOS], np.float32),
+        }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -110,7 +129,13 @@ class MsciKitchenEnv(gym.Env):
         self.completed.extend(new)
         success = len(self.completed) >= self.num_subtasks
         info = {"is_success": success, "n_completed": len(self.completed), "completed": list(self.completed)}
-        return self.split_observation(obs["observation"]), float(len(new)), terminated or success, truncated, info
+        return (
+            self.split_observation(obs["observation"]),
+            float(len(new)),
+            terminated or success,
+            truncated,
+            info,
+        )
 
     def render(self):
         return self.kitchen.render()
@@ -132,9 +157,15 @@ def main(argv: list[str] | None = None) -> int:
     import json
 
     parser = argparse.ArgumentParser(description=main.__doc__)
-    parser.add_argument("eval_info", help="the eval_info.json of a lerobot-eval run on --env.type=msci_kitchen")
-    parser.add_argument("--num-subtasks", type=int, default=len(SUBTASKS),
-                        help="the run's --env.num_subtasks: p1..p<this> are printed")
+    parser.add_argument(
+        "eval_info", help="the eval_info.json of a lerobot-eval run on --env.type=msci_kitchen"
+    )
+    parser.add_argument(
+        "--num-subtasks",
+        type=int,
+        default=len(SUBTASKS),
+        help="the run's --env.num_subtasks: p1..p<this> are printed",
+    )
     args = parser.parse_args(argv)
     with open(args.eval_info) as f:
         metrics = kitchen_metrics_from_eval_info(json.load(f), args.num_subtasks)
@@ -142,7 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def kitchen_metrics(completed_per_episode: Sequence[int], num_subtasks: int = len(SUBTASKS)) -> dict[str, float]:
+def kitchen_metrics(
+    completed_per_episode: Sequence[int], num_subtasks: int = len(SUBTASKS)
+) -> dict[str, float]:
     """Diffusion Policy's p1..p4 (p1..p<num_subtasks> for a shorter task): the fraction of episodes that
     complete at least k subtasks."""
     counts = np.asarray(completed_per_episode)
@@ -150,6 +183,8 @@ def kitchen_metrics(completed_per_episode: Sequence[int], num_subtasks: int = le
         raise ValueError("kitchen_metrics needs at least one episode")
     check_num_subtasks(num_subtasks)
     if counts.max() > num_subtasks:
-        raise ValueError(f"an episode completed {counts.max()} subtasks, more than num_subtasks={num_subtasks}: "
-                         "pass the run's --env.num_subtasks")
+        raise ValueError(
+            f"an episode completed {counts.max()} subtasks, more than num_subtasks={num_subtasks}: "
+            "pass the run's --env.num_subtasks"
+        )
     return {f"p{k}": float((counts >= k).mean()) for k in range(1, num_subtasks + 1)}

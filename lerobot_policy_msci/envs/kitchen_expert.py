@@ -73,9 +73,16 @@ class KitchenIKExpert:
     subtasks the arm returns to its home posture. The kettle is lifted by its handle, not pushed.
     """
 
-    def __init__(self, order=SUBTASKS, lin_speed=0.035, ang_speed=0.15,
-                 damping=0.05, null_gain=0.05, home_between=True,
-                 mw_params=(1.1, 1.0, 0.3)):
+    def __init__(
+        self,
+        order=SUBTASKS,
+        lin_speed=0.035,
+        ang_speed=0.15,
+        damping=0.05,
+        null_gain=0.05,
+        home_between=True,
+        mw_params=(1.1, 1.0, 0.3),
+    ):
         for t in order:
             if t not in SUBTASKS:
                 raise ValueError(f"unsupported subtask {t!r}")
@@ -133,9 +140,9 @@ class KitchenIKExpert:
     def _plan(self, task):
         P = []
         if task == "microwave":
-            h = self._site("microhandle_site")            # vertical bar handle
+            h = self._site("microhandle_site")  # vertical bar handle
             jid = self.m.joint("microwave").id
-            hinge = self.d.xanchor[jid].copy()             # door axis = +z
+            hinge = self.d.xanchor[jid].copy()  # door axis = +z
             r = h - hinge
             # A horizontal gripper cannot reach the handle (joint 2 limit), so the
             # approach is pitched down.  The hand is also yawed so that the finger
@@ -144,45 +151,52 @@ class KitchenIKExpert:
             p_, psi, follow = self.mw_params
             R = _rz(psi) @ _rx(-p_) @ R_FWD
             app = R[:, 2]
-            P += [("jmove", h - 0.12 * app, R, GRIP_OPEN, 60),
-                  ("cart", h - 0.12 * app, R, GRIP_OPEN, 0.01, 20),
-                  ("cart", h - 0.01 * app, R, GRIP_OPEN, 0.008, 30),
-                  ("wait", 6, GRIP_CLOSED)]
+            P += [
+                ("jmove", h - 0.12 * app, R, GRIP_OPEN, 60),
+                ("cart", h - 0.12 * app, R, GRIP_OPEN, 0.01, 20),
+                ("cart", h - 0.01 * app, R, GRIP_OPEN, 0.008, 30),
+                ("wait", 6, GRIP_CLOSED),
+            ]
             # Pull along the door arc (joint goes negative).
             for th in np.linspace(-0.1, -0.9, 9):
                 p = hinge + _rz(th) @ (r - 0.01 * app)
                 P.append(("cart", p, _rz(follow * th) @ R, GRIP_CLOSED, 0.03, 12))
-            P += [("wait", 4, GRIP_OPEN),
-                  ("cart_rel", -0.1 * app, GRIP_OPEN, 0.03, 20)]
+            P += [("wait", 4, GRIP_OPEN), ("cart_rel", -0.1 * app, GRIP_OPEN, 0.03, 20)]
         elif task == "kettle":
-            h = self._site("kettle_site")                  # handle bar along x
+            h = self._site("kettle_site")  # handle bar along x
             k = self.d.body("kettle").xpos.copy()
-            goal = np.array([-0.23, 0.75, 1.62])          # OBS_ELEMENT_GOALS xyz
-            off = h - k                                    # handle above kettle origin
+            goal = np.array([-0.23, 0.75, 1.62])  # OBS_ELEMENT_GOALS xyz
+            off = h - k  # handle above kettle origin
             lift = 0.12
-            P += [("jmove", h + [0, 0, 0.15], R_DOWN, GRIP_OPEN, 60),
-                  ("cart", h + [0, 0, 0.15], R_DOWN, GRIP_OPEN, 0.02, 20),
-                  ("cart", h + [0, 0, 0.0], R_DOWN, GRIP_OPEN, 0.01, 30),
-                  ("wait", 8, GRIP_CLOSED),
-                  ("cart", h + [0, 0, lift], R_DOWN, GRIP_CLOSED, 0.03, 30),
-                  ("cart", goal + off + [0, 0, lift], R_DOWN, GRIP_CLOSED, 0.02, 60),
-                  ("cart", goal + off + [0, 0, 0.01], R_DOWN, GRIP_CLOSED, 0.015, 30),
-                  ("wait", 6, GRIP_OPEN),
-                  ("cart_rel", [0, 0, 0.12], GRIP_OPEN, 0.03, 20)]
+            P += [
+                ("jmove", h + [0, 0, 0.15], R_DOWN, GRIP_OPEN, 60),
+                ("cart", h + [0, 0, 0.15], R_DOWN, GRIP_OPEN, 0.02, 20),
+                ("cart", h + [0, 0, 0.0], R_DOWN, GRIP_OPEN, 0.01, 30),
+                ("wait", 8, GRIP_CLOSED),
+                ("cart", h + [0, 0, lift], R_DOWN, GRIP_CLOSED, 0.03, 30),
+                ("cart", goal + off + [0, 0, lift], R_DOWN, GRIP_CLOSED, 0.02, 60),
+                ("cart", goal + off + [0, 0, 0.01], R_DOWN, GRIP_CLOSED, 0.015, 30),
+                ("wait", 6, GRIP_OPEN),
+                ("cart_rel", [0, 0, 0.12], GRIP_OPEN, 0.03, 20),
+            ]
         elif task == "light switch":
-            s = self._site("light_site")                   # lever tip; push toward -x
-            P += [("jmove", s + [0.10, -0.03, 0.0], R_FWD, GRIP_CLOSED, 60),
-                  ("cart", s + [0.10, -0.03, 0.0], R_FWD, GRIP_CLOSED, 0.02, 20),
-                  ("cart", s + [0.06, -0.02, 0.0], R_FWD, GRIP_CLOSED, 0.01, 20),
-                  ("cart", s + [-0.09, -0.02, 0.0], R_FWD, GRIP_CLOSED, 0.02, 30),
-                  ("cart_rel", [0, -0.1, 0], GRIP_CLOSED, 0.03, 20)]
+            s = self._site("light_site")  # lever tip; push toward -x
+            P += [
+                ("jmove", s + [0.10, -0.03, 0.0], R_FWD, GRIP_CLOSED, 60),
+                ("cart", s + [0.10, -0.03, 0.0], R_FWD, GRIP_CLOSED, 0.02, 20),
+                ("cart", s + [0.06, -0.02, 0.0], R_FWD, GRIP_CLOSED, 0.01, 20),
+                ("cart", s + [-0.09, -0.02, 0.0], R_FWD, GRIP_CLOSED, 0.02, 30),
+                ("cart_rel", [0, -0.1, 0], GRIP_CLOSED, 0.03, 20),
+            ]
         elif task == "slide cabinet":
-            s = self._site("slide_site")                   # vertical bar; slide +x
-            P += [("jmove", s + [-0.09, -0.12, -0.05], R_FWD, GRIP_CLOSED, 60),
-                  ("cart", s + [-0.09, -0.12, -0.05], R_FWD, GRIP_CLOSED, 0.02, 20),
-                  ("cart", s + [-0.07, 0.0, -0.05], R_FWD, GRIP_CLOSED, 0.01, 25),
-                  ("cart", s + [0.25, 0.0, -0.05], R_FWD, GRIP_CLOSED, 0.02, 40),
-                  ("cart_rel", [0, -0.12, 0], GRIP_CLOSED, 0.03, 20)]
+            s = self._site("slide_site")  # vertical bar; slide +x
+            P += [
+                ("jmove", s + [-0.09, -0.12, -0.05], R_FWD, GRIP_CLOSED, 60),
+                ("cart", s + [-0.09, -0.12, -0.05], R_FWD, GRIP_CLOSED, 0.02, 20),
+                ("cart", s + [-0.07, 0.0, -0.05], R_FWD, GRIP_CLOSED, 0.01, 25),
+                ("cart", s + [0.25, 0.0, -0.05], R_FWD, GRIP_CLOSED, 0.02, 40),
+                ("cart_rel", [0, -0.12, 0], GRIP_CLOSED, 0.03, 20),
+            ]
         P[-1] = ("retreat",) + tuple(P[-1])  # kept even if the task finishes early
         return P
 
@@ -198,14 +212,13 @@ class KitchenIKExpert:
             self.current = self.phases.pop(0)
             if self.current[0] == "retreat":
                 self.current = self.current[1:]
-            if self.current[0] == "cart_rel":             # resolve relative move now
+            if self.current[0] == "cart_rel":  # resolve relative move now
                 _, dp, grip, tol, tmo = self.current
-                self.current = ("cart", self.ref_pos + np.asarray(dp), self.ref_rot,
-                                grip, tol, tmo)
-            elif self.current[0] == "jmove":               # joint-space move to IK solution
+                self.current = ("cart", self.ref_pos + np.asarray(dp), self.ref_rot, grip, tol, tmo)
+            elif self.current[0] == "jmove":  # joint-space move to IK solution
                 _, pos, rot, grip, tmo = self.current
                 q_goal = self._solve_ik(pos, rot, self.q_des)
-                self.q_nom = q_goal                        # null-space posture for this subtask
+                self.q_nom = q_goal  # null-space posture for this subtask
                 self.current = ("jmove", q_goal, pos, rot, grip, tmo)
             return
         if self.queue:
@@ -216,7 +229,7 @@ class KitchenIKExpert:
                 self.phases.insert(0, ("home", self.grip, 30))
             self._next_phase()
             return
-        self.current = ("home", self.grip, 10**9)          # all done: hold home
+        self.current = ("home", self.grip, 10**9)  # all done: hold home
         self.done = True
 
     # ---------------------------------------------------------------- control
@@ -257,8 +270,9 @@ class KitchenIKExpert:
             mujoco.mj_comPos(self.m, kd)
             mujoco.mj_jacSite(self.m, kd, jp, jr, self.sid)
             J = np.vstack([jp[:, :N_ARM], jr[:, :N_ARM]])
-            e = np.concatenate([pos_t - kd.site_xpos[self.sid],
-                                _rot_err(rot_t, kd.site_xmat[self.sid].reshape(3, 3))])
+            e = np.concatenate(
+                [pos_t - kd.site_xpos[self.sid], _rot_err(rot_t, kd.site_xmat[self.sid].reshape(3, 3))]
+            )
             if np.linalg.norm(e) < 1e-4:
                 break
             Jp = J.T @ np.linalg.inv(J @ J.T + 2.5e-3 * np.eye(6))
@@ -269,13 +283,16 @@ class KitchenIKExpert:
     def act(self, kitchen) -> np.ndarray:
         u = kitchen
         if self._env_id != id(u) or u.data.time < self._last_time:
-            self.reset(kitchen)                           # new env or env was reset
+            self.reset(kitchen)  # new env or env was reset
         self._last_time = u.data.time
         if self.current is None:
             self._next_phase()
         # Early exit: the env already counted the current subtask as completed.
-        if (not self.done and self.task in u.episode_task_completions
-                and any(p[0] == "retreat" for p in self.phases)):
+        if (
+            not self.done
+            and self.task in u.episode_task_completions
+            and any(p[0] == "retreat" for p in self.phases)
+        ):
             self._skip_to_retreat()
 
         kind = self.current[0]

@@ -347,7 +347,7 @@ class PushTPlannerExpert:
     def _resample(path: list[np.ndarray], step: float) -> list[np.ndarray]:
         """Targets every `step` px along the polyline (excluding its start point)."""
         out = []
-        for p, q in zip(path[:-1], path[1:]):
+        for p, q in zip(path[:-1], path[1:], strict=True):
             n = max(1, int(np.ceil(np.linalg.norm(q - p) / step)))
             out += [p + (q - p) * k / n for k in range(1, n + 1)]
         return out

@@ -34,14 +34,19 @@ class RecordingSummary:
         return self.kept / self.attempted if self.attempted else 0.0
 
     def __str__(self) -> str:
-        return (f"expert success {self.kept}/{self.attempted} = {self.expert_success_rate:.0%}; kept {self.kept} "
-                f"episodes, {self.frames} frames; {self.seconds:.0f} s")
+        return (
+            f"expert success {self.kept}/{self.attempted} = {self.expert_success_rate:.0%}; kept {self.kept} "
+            f"episodes, {self.frames} frames; {self.seconds:.0f} s"
+        )
 
 
 KITCHEN_FEATURES = {
     "observation.state": {"dtype": "float32", "shape": (9,), "names": [f"robot_joint_{i}" for i in range(9)]},
-    "observation.environment_state": {"dtype": "float32", "shape": (21,),
-                                      "names": [f"object_joint_{i}" for i in range(21)]},
+    "observation.environment_state": {
+        "dtype": "float32",
+        "shape": (21,),
+        "names": [f"object_joint_{i}" for i in range(21)],
+    },
     "action": {"dtype": "float32", "shape": (9,), "names": [f"joint_velocity_{i}" for i in range(9)]},
 }
 
@@ -53,34 +58,59 @@ def run_kitchen_expert(env, seed: int, rng: np.random.Generator) -> tuple[list[d
     from .kitchen_expert import KitchenIKExpert
 
     obs, _ = env.reset(seed=seed)
-    order = [str(task) for task in rng.permutation(SUBTASKS)[:env.unwrapped.num_subtasks]]
+    order = [str(task) for task in rng.permutation(SUBTASKS)[: env.unwrapped.num_subtasks]]
     expert = KitchenIKExpert(order)
     frames = []
     while True:
         action = expert.act(env.unwrapped.kitchen).astype(np.float32)
-        frames.append({"observation.state": obs["agent_pos"].copy(),
-                       "observation.environment_state": obs["environment_state"].copy(), "action": action})
+        frames.append(
+            {
+                "observation.state": obs["agent_pos"].copy(),
+                "observation.environment_state": obs["environment_state"].copy(),
+                "action": action,
+            }
+        )
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             return frames, {**info, "order": order}
 
 
-def record_kitchen(root: Path, repo_id: str, episodes: int, seed: int = 0, episode_length: int = 450,
-                   start_noise_rad: float = 0.03, num_subtasks: int = len(SUBTASKS)) -> RecordingSummary:
+def record_kitchen(
+    root: Path,
+    repo_id: str,
+    episodes: int,
+    seed: int = 0,
+    episode_length: int = 450,
+    start_noise_rad: float = 0.03,
+    num_subtasks: int = len(SUBTASKS),
+) -> RecordingSummary:
     import gymnasium as gym
-
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from . import KITCHEN_GYM_ID
 
-    env = gym.make(KITCHEN_GYM_ID, max_episode_steps=episode_length, start_noise_rad=start_noise_rad,
-                   num_subtasks=num_subtasks)
-    dataset = LeRobotDataset.create(repo_id=repo_id, fps=12, features=KITCHEN_FEATURES, root=root,
-                                    robot_type="franka_kitchen", use_videos=False)
-    return _record_successes(env, dataset, run_kitchen_expert, episodes, seed, TASK_DESCRIPTION, "kitchen expert")
+    env = gym.make(
+        KITCHEN_GYM_ID,
+        max_episode_steps=episode_length,
+        start_noise_rad=start_noise_rad,
+        num_subtasks=num_subtasks,
+    )
+    dataset = LeRobotDataset.create(
+        repo_id=repo_id,
+        fps=12,
+        features=KITCHEN_FEATURES,
+        root=root,
+        robot_type="franka_kitchen",
+        use_videos=False,
+    )
+    return _record_successes(
+        env, dataset, run_kitchen_expert, episodes, seed, TASK_DESCRIPTION, "kitchen expert"
+    )
 
 
-def _record_successes(env, dataset, run_expert, episodes: int, seed: int, task: str, desc: str) -> RecordingSummary:
+def _record_successes(
+    env, dataset, run_expert, episodes: int, seed: int, task: str, desc: str
+) -> RecordingSummary:
     """Run ``run_expert(env, seed, rng)`` from seeds seed..seed+episodes-1 and save the successful
     episodes to ``dataset``, which is finalized; the env is closed."""
     rng = np.random.default_rng(seed)
@@ -111,12 +141,21 @@ def pusht_features(obs_type: str, image_shape: tuple[int, int, int]) -> dict:
         "action": {"dtype": "float32", "shape": (2,), "names": ["x", "y"]},
     }
     if obs_type == "pixels_agent_pos":
-        features["observation.image"] = {"dtype": "image", "shape": image_shape, "names": ["height", "width", "channels"]}
+        features["observation.image"] = {
+            "dtype": "image",
+            "shape": image_shape,
+            "names": ["height", "width", "channels"],
+        }
     elif obs_type == "environment_state_agent_pos":
-        features["observation.environment_state"] = {"dtype": "float32", "shape": (16,),
-                                                     "names": [f"keypoint_{i // 2}_{'xy'[i % 2]}" for i in range(16)]}
+        features["observation.environment_state"] = {
+            "dtype": "float32",
+            "shape": (16,),
+            "names": [f"keypoint_{i // 2}_{'xy'[i % 2]}" for i in range(16)],
+        }
     else:
-        raise ValueError(f"obs_type must be pixels_agent_pos or environment_state_agent_pos, got {obs_type!r}")
+        raise ValueError(
+            f"obs_type must be pixels_agent_pos or environment_state_agent_pos, got {obs_type!r}"
+        )
     return features
 
 
@@ -142,12 +181,17 @@ def run_pusht_expert(env, seed: int, rng: np.random.Generator) -> tuple[list[dic
             return frames, {**info, "max_coverage": max_coverage}
 
 
-def record_pusht(root: Path, repo_id: str, episodes: int, seed: int = 0, obs_type: str = "pixels_agent_pos",
-                 episode_length: int = 300) -> RecordingSummary:
+def record_pusht(
+    root: Path,
+    repo_id: str,
+    episodes: int,
+    seed: int = 0,
+    obs_type: str = "pixels_agent_pos",
+    episode_length: int = 300,
+) -> RecordingSummary:
     """Demos for LeRobot's built-in ``pusht`` env type, made exactly as ``lerobot-eval`` makes that env."""
-    import gymnasium as gym
     import gym_pusht  # noqa: F401  (registers gym_pusht/PushT-v0)
-
+    import gymnasium as gym
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.envs.configs import PushtEnv
 
@@ -155,8 +199,14 @@ def record_pusht(root: Path, repo_id: str, episodes: int, seed: int = 0, obs_typ
     env = gym.make(cfg.gym_id, disable_env_checker=cfg.disable_env_checker, **cfg.gym_kwargs)
     first, _ = env.reset(seed=seed)
     image_shape = tuple(first["pixels"].shape) if "pixels" in first else (0, 0, 0)
-    dataset = LeRobotDataset.create(repo_id=repo_id, fps=cfg.fps, features=pusht_features(obs_type, image_shape),
-                                    root=root, robot_type="pusht", use_videos=False)
+    dataset = LeRobotDataset.create(
+        repo_id=repo_id,
+        fps=cfg.fps,
+        features=pusht_features(obs_type, image_shape),
+        root=root,
+        robot_type="pusht",
+        use_videos=False,
+    )
     return _record_successes(env, dataset, run_pusht_expert, episodes, seed, PUSHT_TASK, "pusht planner")
 
 
@@ -169,15 +219,23 @@ def tactile_place_features(cfg) -> dict:
     features = {}
     for key, feature in cfg.features.items():
         if key.startswith("pixels/"):
-            features[cfg.features_map[key]] = {"dtype": "image", "shape": feature.shape,
-                                               "names": ["height", "width", "channels"]}
+            features[cfg.features_map[key]] = {
+                "dtype": "image",
+                "shape": feature.shape,
+                "names": ["height", "width", "channels"],
+            }
         else:
-            features[cfg.features_map[key]] = {"dtype": "float32", "shape": feature.shape, "names": TACTILE_STATE_NAMES}
+            features[cfg.features_map[key]] = {
+                "dtype": "float32",
+                "shape": feature.shape,
+                "names": TACTILE_STATE_NAMES,
+            }
     return features
 
 
-def run_tactile_place_expert(env, seed: int, rng: np.random.Generator,
-                             senses_in_hand_offset: bool = True) -> tuple[list[dict], dict]:
+def run_tactile_place_expert(
+    env, seed: int, rng: np.random.Generator, senses_in_hand_offset: bool = True
+) -> tuple[list[dict], dict]:
     """One waypoint-expert episode; returns its frames (LeRobot feature names) and the final info with the
     expert's ``target_side`` and ``grasp_offset`` added. ``senses_in_hand_offset``: see
     ``TactilePlaceExpert``."""
@@ -188,60 +246,109 @@ def run_tactile_place_expert(env, seed: int, rng: np.random.Generator,
     frames = []
     while True:
         action = expert.act(env)
-        frames.append({"observation.state": obs["agent_pos"].copy(), "action": action,
-                       **{f"observation.images.{name}": image for name, image in obs["pixels"].items()}})
+        frames.append(
+            {
+                "observation.state": obs["agent_pos"].copy(),
+                "action": action,
+                **{f"observation.images.{name}": image for name, image in obs["pixels"].items()},
+            }
+        )
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             return frames, {**info, "target_side": expert.target_side, "grasp_offset": expert.grasp_offset}
 
 
-def record_tactile_place(root: Path, repo_id: str, episodes: int, seed: int = 0, episode_length: int = 200,
-                         observation_size: int = 96) -> RecordingSummary:
+def record_tactile_place(
+    root: Path,
+    repo_id: str,
+    episodes: int,
+    seed: int = 0,
+    episode_length: int = 200,
+    observation_size: int = 96,
+) -> RecordingSummary:
     """Demos for the ``msci_tactile_place`` env type, made exactly as ``lerobot-eval`` makes that env."""
     import gymnasium as gym
-
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from .configs import MsciTactilePlaceEnvConfig
     from .tactile_place import TASK_DESCRIPTION as TACTILE_TASK
 
-    cfg = MsciTactilePlaceEnvConfig(episode_length=episode_length, observation_width=observation_size,
-                                    observation_height=observation_size)
+    cfg = MsciTactilePlaceEnvConfig(
+        episode_length=episode_length, observation_width=observation_size, observation_height=observation_size
+    )
     env = gym.make(cfg.gym_id, disable_env_checker=cfg.disable_env_checker, **cfg.gym_kwargs)
-    dataset = LeRobotDataset.create(repo_id=repo_id, fps=cfg.fps, features=tactile_place_features(cfg), root=root,
-                                    robot_type="msci_tactile_gripper", use_videos=False)
-    return _record_successes(env, dataset, run_tactile_place_expert, episodes, seed, TACTILE_TASK,
-                             "tactile place expert")
+    dataset = LeRobotDataset.create(
+        repo_id=repo_id,
+        fps=cfg.fps,
+        features=tactile_place_features(cfg),
+        root=root,
+        robot_type="msci_tactile_gripper",
+        use_videos=False,
+    )
+    return _record_successes(
+        env, dataset, run_tactile_place_expert, episodes, seed, TACTILE_TASK, "tactile place expert"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--task", choices=["kitchen", "pusht", "tactile_place"], default="kitchen")
-    parser.add_argument("--episodes", type=int, default=50, help="expert episodes to run (failed ones are dropped)")
+    parser.add_argument(
+        "--episodes", type=int, default=50, help="expert episodes to run (failed ones are dropped)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     parser.add_argument("--root", type=Path, required=True, help="dataset folder to create (must not exist)")
     parser.add_argument("--repo-id", default=None, help="dataset repo id (default local/msci_<task>)")
-    parser.add_argument("--episode-length", type=int, default=None, help="default 450 (kitchen), 300 (pusht), 200 (tactile_place)")
+    parser.add_argument(
+        "--episode-length",
+        type=int,
+        default=None,
+        help="default 450 (kitchen), 300 (pusht), 200 (tactile_place)",
+    )
     parser.add_argument("--start-noise-rad", type=float, default=0.03, help="kitchen only")
-    parser.add_argument("--num-subtasks", type=int, default=len(SUBTASKS),
-                        help="kitchen only: subtasks per episode, any of the four (evaluate with the same "
-                             "--env.num_subtasks)")
-    parser.add_argument("--obs-type", default="pixels_agent_pos",
-                        choices=["pixels_agent_pos", "environment_state_agent_pos"], help="pusht only")
-    parser.add_argument("--observation-size", type=int, default=96,
-                        help="tactile_place only: width and height of the front camera image")
+    parser.add_argument(
+        "--num-subtasks",
+        type=int,
+        default=len(SUBTASKS),
+        help="kitchen only: subtasks per episode, any of the four (evaluate with the same "
+        "--env.num_subtasks)",
+    )
+    parser.add_argument(
+        "--obs-type",
+        default="pixels_agent_pos",
+        choices=["pixels_agent_pos", "environment_state_agent_pos"],
+        help="pusht only",
+    )
+    parser.add_argument(
+        "--observation-size",
+        type=int,
+        default=96,
+        help="tactile_place only: width and height of the front camera image",
+    )
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     repo_id = args.repo_id or f"local/msci_{args.task}"
     if args.task == "kitchen":
-        summary = record_kitchen(args.root, repo_id, args.episodes, args.seed, args.episode_length or 450,
-                                 args.start_noise_rad, args.num_subtasks)
+        summary = record_kitchen(
+            args.root,
+            repo_id,
+            args.episodes,
+            args.seed,
+            args.episode_length or 450,
+            args.start_noise_rad,
+            args.num_subtasks,
+        )
     elif args.task == "pusht":
-        summary = record_pusht(args.root, repo_id, args.episodes, args.seed, args.obs_type, args.episode_length or 300)
+        summary = record_pusht(
+            args.root, repo_id, args.episodes, args.seed, args.obs_type, args.episode_length or 300
+        )
     else:
-        summary = record_tactile_place(args.root, repo_id, args.episodes, args.seed, args.episode_length or 200,
-                                       args.observation_size)
+        summary = record_tactile_place(
+            args.root, repo_id, args.episodes, args.seed, args.episode_length or 200, args.observation_size
+        )
     print(summary)
     return 0 if summary.kept else 1
 

@@ -57,27 +57,35 @@ def tactile_pad_xml(name: str, pos: str, xyaxes: str) -> str:
     (drawing 512 spheres made an env step about 40 times slower with software rendering)."""
     radius = BUMP_SPACING / 2
     centres = -PAD_HALF_WIDTH + BUMP_SPACING * (np.arange(TAXELS) + 0.5)
-    bumps = "\n".join(f'<geom type="sphere" size="{radius:.6f}" pos="{x:.6f} {y:.6f} {-radius:.6f}" contype="2" '
-                      f'conaffinity="0" rgba=".15 .15 .15 1" group="3"/>' for y in centres for x in centres)
-    return (f'<body name="{name}_pad" pos="{pos}" xyaxes="{xyaxes}">\n{bumps}\n'
-            f'<geom type="box" size="{PAD_HALF_WIDTH} {PAD_HALF_WIDTH} 0.003" pos="0 0 {-2 * radius - 0.003}" '
-            f'contype="0" conaffinity="0" rgba=".3 .3 .35 1" mass="0.01"/>\n'
-            f'<site name="{name}" pos="0 0 {-SENSOR_DISTANCE}" xyaxes="1 0 0 0 -1 0" size="0.002" group="3"/>\n</body>')
+    bumps = "\n".join(
+        f'<geom type="sphere" size="{radius:.6f}" pos="{x:.6f} {y:.6f} {-radius:.6f}" contype="2" '
+        f'conaffinity="0" rgba=".15 .15 .15 1" group="3"/>'
+        for y in centres
+        for x in centres
+    )
+    return (
+        f'<body name="{name}_pad" pos="{pos}" xyaxes="{xyaxes}">\n{bumps}\n'
+        f'<geom type="box" size="{PAD_HALF_WIDTH} {PAD_HALF_WIDTH} 0.003" pos="0 0 {-2 * radius - 0.003}" '
+        f'contype="0" conaffinity="0" rgba=".3 .3 .35 1" mass="0.01"/>\n'
+        f'<site name="{name}" pos="0 0 {-SENSOR_DISTANCE}" xyaxes="1 0 0 0 -1 0" size="0.002" group="3"/>\n</body>'
+    )
 
 
 def tactile_sensor_xml(name: str) -> str:
     """The touch-grid sensor of pad site ``name``: 3 channels (normal, 2 shear) over its pad exactly."""
     fov = np.degrees(np.arctan(PAD_HALF_WIDTH / SENSOR_DISTANCE))
-    return (f'<plugin name="{name}" plugin="mujoco.sensor.touch_grid" objtype="site" objname="{name}">'
-            f'<config key="nchannel" value="3"/><config key="size" value="{TAXELS} {TAXELS}"/>'
-            f'<config key="fov" value="{fov:.6f} {fov:.6f}"/><config key="gamma" value="0"/></plugin>')
+    return (
+        f'<plugin name="{name}" plugin="mujoco.sensor.touch_grid" objtype="site" objname="{name}">'
+        f'<config key="nchannel" value="3"/><config key="size" value="{TAXELS} {TAXELS}"/>'
+        f'<config key="fov" value="{fov:.6f} {fov:.6f}"/><config key="gamma" value="0"/></plugin>'
+    )
 
 
 def tactile_forces(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> np.ndarray:
     """Sensor ``name``'s forces in N as (3, TAXELS, TAXELS): |normal|, shear 1, shear 2. Row r, column c
     is the taxel at pad-local (x, y) = bump (c, TAXELS - 1 - r): the site looks back at the pad."""
     sensor = model.sensor(name)
-    forces = data.sensordata[sensor.adr[0]:sensor.adr[0] + sensor.dim[0]].reshape(3, TAXELS, TAXELS).copy()
+    forces = data.sensordata[sensor.adr[0] : sensor.adr[0] + sensor.dim[0]].reshape(3, TAXELS, TAXELS).copy()
     forces[0] = np.abs(forces[0])
     return forces
 
@@ -138,7 +146,7 @@ def scene_xml(tactile: bool = True) -> str:
     <position joint="finger_left" kp="1000" forcerange="-8 8" ctrlrange="0 0.04"/>
     <position joint="finger_right" kp="1000" forcerange="-8 8" ctrlrange="0 0.04"/>
   </actuator>
-  {f'<sensor>{tactile_sensor_xml("tactile_left")}{tactile_sensor_xml("tactile_right")}</sensor>' if tactile else ""}
+  {f"<sensor>{tactile_sensor_xml('tactile_left')}{tactile_sensor_xml('tactile_right')}</sensor>" if tactile else ""}
 </mujoco>"""
 
 
@@ -148,13 +156,24 @@ class MsciTactilePlaceEnv(gym.Env):
     task = "TactilePlace-v0"
     task_description = TASK_DESCRIPTION
 
-    def __init__(self, observation_width: int = 96, observation_height: int = 96, render_width: int = 256,
-                 render_height: int = 256, success_tolerance: float = 0.005, tactile_full_scale_n: float = 0.3,
-                 render_mode: str = "rgb_array"):
+    def __init__(
+        self,
+        observation_width: int = 96,
+        observation_height: int = 96,
+        render_width: int = 256,
+        render_height: int = 256,
+        success_tolerance: float = 0.005,
+        tactile_full_scale_n: float = 0.3,
+        render_mode: str = "rgb_array",
+    ):
         """The episode length is the TimeLimit that ``gym.make("msci/TactilePlace-v0", max_episode_steps=...)``
         puts around this env (200 by default)."""
-        for name, size in {"observation_width": observation_width, "observation_height": observation_height,
-                           "render_width": render_width, "render_height": render_height}.items():
+        for name, size in {
+            "observation_width": observation_width,
+            "observation_height": observation_height,
+            "render_width": render_width,
+            "render_height": render_height,
+        }.items():
             if not 16 <= size <= 512:
                 raise ValueError(f"{name} must be in [16, 512] (the scene's offscreen buffer), got {size}")
         if success_tolerance <= 0:
@@ -179,15 +198,23 @@ class MsciTactilePlaceEnv(gym.Env):
         self._box_body = self.model.body("box").id
         self._box_qpos = self.model.joint("box").qposadr[0]
         self._box_qvel = self.model.joint("box").dofadr[0]
-        self._hand_qpos = np.array([self.model.joint(n).qposadr[0] for n in
-                                    ("hand_x", "hand_y", "hand_z", "finger_left", "finger_right")])
+        self._hand_qpos = np.array(
+            [
+                self.model.joint(n).qposadr[0]
+                for n in ("hand_x", "hand_y", "hand_z", "finger_left", "finger_right")
+            ]
+        )
         self.targets = np.array([[0.0, TARGET_Y], [0.0, -TARGET_Y]])
         image = gym.spaces.Box(0, 255, (observation_height, observation_width, 3), np.uint8)
         tactile = gym.spaces.Box(0, 255, (TAXELS, TAXELS, 3), np.uint8)
-        self.observation_space = gym.spaces.Dict({
-            "agent_pos": gym.spaces.Box(-np.inf, np.inf, (4,), np.float32),
-            "pixels": gym.spaces.Dict({"front": image, "tactile_left": tactile, "tactile_right": tactile}),
-        })
+        self.observation_space = gym.spaces.Dict(
+            {
+                "agent_pos": gym.spaces.Box(-np.inf, np.inf, (4,), np.float32),
+                "pixels": gym.spaces.Dict(
+                    {"front": image, "tactile_left": tactile, "tactile_right": tactile}
+                ),
+            }
+        )
         self.action_space = gym.spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)
         # The episode's hidden box properties (privileged: for the scripted expert, never observed).
         self.box_half_size = np.zeros(3)
@@ -204,12 +231,21 @@ class MsciTactilePlaceEnv(gym.Env):
         model.geom_size[self._box_geom] = self._view_model.geom_size[self._box_geom] = self.box_half_size
         # The collision bounds too: the box body's bounding-volume hierarchy (one node, its one geom) is
         # computed at compile time, and a stale one lets the fingers sink into a box bigger than it.
-        model.geom_aabb[self._box_geom] = model.bvh_aabb[model.body_bvhadr[self._box_body]] = [0, 0, 0, a, b, c]
+        model.geom_aabb[self._box_geom] = model.bvh_aabb[model.body_bvhadr[self._box_body]] = [
+            0,
+            0,
+            0,
+            a,
+            b,
+            c,
+        ]
         model.geom_rbound[self._box_geom] = np.linalg.norm(self.box_half_size)
         model.geom_friction[self._box_geom, 0] = self.box_friction
         model.body_mass[self._box_body] = self.box_mass
-        model.body_inertia[self._box_body] = self.box_mass / 3 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])
-        data.qpos[self._box_qpos:self._box_qpos + 7] = [*rng.uniform(*BOX_START_RANGE), c, 1, 0, 0, 0]
+        model.body_inertia[self._box_body] = (
+            self.box_mass / 3 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])
+        )
+        data.qpos[self._box_qpos : self._box_qpos + 7] = [*rng.uniform(*BOX_START_RANGE), c, 1, 0, 0, 0]
         data.qpos[self._hand_qpos] = data.ctrl[:] = self._ctrl(HOME)
         mujoco.mj_forward(model, data)
         return self._observation(), {"is_success": False}
@@ -227,7 +263,7 @@ class MsciTactilePlaceEnv(gym.Env):
 
     def box_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The box's world position and (w, x, y, z) quaternion."""
-        qpos = self.data.qpos[self._box_qpos:self._box_qpos + 7]
+        qpos = self.data.qpos[self._box_qpos : self._box_qpos + 7]
         return qpos[:3].copy(), qpos[3:].copy()
 
     def hand_position(self) -> np.ndarray:
@@ -243,8 +279,10 @@ class MsciTactilePlaceEnv(gym.Env):
         ``success_tolerance`` along x and y."""
         position, _ = self.box_pose()
         on_target = np.abs(self.targets - position[:2]).max(axis=1).min() <= self.success_tolerance
-        resting = (abs(position[2] - self.box_half_size[2]) < 0.003
-                   and np.linalg.norm(self.data.qvel[self._box_qvel:self._box_qvel + 3]) < 0.02)
+        resting = (
+            abs(position[2] - self.box_half_size[2]) < 0.003
+            and np.linalg.norm(self.data.qvel[self._box_qvel : self._box_qvel + 3]) < 0.02
+        )
         released = all(self.tactile(name)[0].sum() < 1e-3 for name in ("tactile_left", "tactile_right"))
         return bool(on_target and resting and released)
 
@@ -252,9 +290,13 @@ class MsciTactilePlaceEnv(gym.Env):
         hand = self.data.qpos[self._hand_qpos]
         return {
             "agent_pos": np.array([*hand[:3], hand[3] + hand[4]], np.float32),
-            "pixels": {"front": self._render(self._camera),
-                       **{name: tactile_image(self.tactile(name), self.tactile_full_scale_n)
-                          for name in ("tactile_left", "tactile_right")}},
+            "pixels": {
+                "front": self._render(self._camera),
+                **{
+                    name: tactile_image(self.tactile(name), self.tactile_full_scale_n)
+                    for name in ("tactile_left", "tactile_right")
+                },
+            },
         }
 
     def render(self):

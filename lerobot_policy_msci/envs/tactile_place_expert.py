@@ -23,8 +23,13 @@ RELEASE_CLEARANCE = 0.002  # the box's bottom above the table when the fingers o
 
 
 class TactilePlaceExpert:
-    def __init__(self, rng: np.random.Generator, max_grasp_offset: float = 0.012, speed: float = 0.2,
-                 senses_in_hand_offset: bool = True):
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        max_grasp_offset: float = 0.012,
+        speed: float = 0.2,
+        senses_in_hand_offset: bool = True,
+    ):
         """``senses_in_hand_offset=False`` places as if the box were centred between the fingers: what a
         policy that cannot tell where the box sits in the grasp would do (the benchmark's baseline)."""
         self.target_index = int(rng.integers(2))
@@ -69,7 +74,9 @@ class TactilePlaceExpert:
         goal, opening, hold = self._goal(env)
         delta = goal - self.command
         distance = np.linalg.norm(delta)
-        self.command = goal if distance <= self.step_length else self.command + delta * (self.step_length / distance)
+        self.command = (
+            goal if distance <= self.step_length else self.command + delta * (self.step_length / distance)
+        )
         if distance <= self.step_length and np.linalg.norm(hand - goal) < 0.003:
             self.held += 1
             if self.held > hold:

@@ -3,4 +3,10 @@
 from .config_msci_sim_arm import MsciScriptedLeaderConfig, MsciSimArmConfig, MujocoCameraConfig
 from .msci_sim_arm import MsciScriptedLeader, MsciSimArm
 
-__all__ = ["MsciScriptedLeader", "MsciScriptedLeaderConfig", "MsciSimArm", "MsciSimArmConfig", "MujocoCameraConfig"]
+__all__ = [
+    "MsciScriptedLeader",
+    "MsciScriptedLeaderConfig",
+    "MsciSimArm",
+    "MsciSimArmConfig",
+    "MujocoCameraConfig",
+]

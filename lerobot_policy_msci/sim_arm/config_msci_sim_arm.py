@@ -28,7 +28,9 @@ class MujocoCameraConfig(CameraConfig):
     def __post_init__(self):
         for attr in ("fps", "width", "height"):
             if getattr(self, attr) is None or getattr(self, attr) <= 0:
-                raise ValueError(f"MujocoCameraConfig.{attr} must be a positive integer; got {getattr(self, attr)!r}")
+                raise ValueError(
+                    f"MujocoCameraConfig.{attr} must be a positive integer; got {getattr(self, attr)!r}"
+                )
         if self.name is not None and self.name not in CAMERAS:
             raise ValueError(f"MujocoCameraConfig.name must be one of {list(CAMERAS)}; got {self.name!r}")
 
@@ -64,10 +66,14 @@ class MsciSimArmConfig(RobotConfig):
         super().__post_init__()
         for key, camera in self.cameras.items():
             if not isinstance(camera, MujocoCameraConfig):
-                raise ValueError(f"msci_sim_arm camera {key!r} must be of type msci_mujoco, got {camera.type!r}")
+                raise ValueError(
+                    f"msci_sim_arm camera {key!r} must be of type msci_mujoco, got {camera.type!r}"
+                )
             if (camera.name or key) not in CAMERAS:
-                raise ValueError(f"msci_sim_arm camera {key!r}: the scene has cameras {list(CAMERAS)}; "
-                                 f"set name= to one of them")
+                raise ValueError(
+                    f"msci_sim_arm camera {key!r}: the scene has cameras {list(CAMERAS)}; "
+                    f"set name= to one of them"
+                )
         if self.control_period_s <= 0:
             raise ValueError(f"MsciSimArmConfig.control_period_s must be > 0; got {self.control_period_s}")
         if self.cube_range_m < 0:
@@ -89,4 +95,6 @@ class MsciScriptedLeaderConfig(TeleoperatorConfig):
 
     def __post_init__(self):
         if self.steps_per_waypoint < 1:
-            raise ValueError(f"MsciScriptedLeaderConfig.steps_per_waypoint must be >= 1; got {self.steps_per_waypoint}")
+            raise ValueError(
+                f"MsciScriptedLeaderConfig.steps_per_waypoint must be >= 1; got {self.steps_per_waypoint}"
+            )

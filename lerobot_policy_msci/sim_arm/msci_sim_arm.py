@@ -13,7 +13,6 @@ from functools import cached_property
 from typing import Any
 
 import numpy as np
-
 from lerobot.robots.robot import Robot
 from lerobot.robots.utils import ensure_safe_goal_position
 from lerobot.teleoperators.teleoperator import Teleoperator
@@ -81,7 +80,7 @@ class MsciSimArm(Robot):
         self._write_joint_targets(HOME, set_state=True)
         cube = self._model.joint("cube").qposadr[0]
         dx, dy = self._rng.uniform(-self.config.cube_range_m, self.config.cube_range_m, size=2)
-        self._data.qpos[cube:cube + 3] = (0.25 + dx, dy, 0.02)
+        self._data.qpos[cube : cube + 3] = (0.25 + dx, dy, 0.02)
         mujoco.mj_forward(self._model, self._data)
 
     def get_observation(self) -> dict[str, Any]:
@@ -96,8 +95,10 @@ class MsciSimArm(Robot):
         self._require_connection()
         expected = set(self.action_features)
         if set(action) != expected:
-            raise ValueError(f"{self}: action keys must be {sorted(expected)}; missing {sorted(expected - set(action))}, "
-                             f"extra {sorted(set(action) - expected)}")
+            raise ValueError(
+                f"{self}: action keys must be {sorted(expected)}; missing {sorted(expected - set(action))}, "
+                f"extra {sorted(set(action) - expected)}"
+            )
         goal = {key.removesuffix(".pos"): float(value) for key, value in action.items()}
         if self.config.max_relative_target is not None:
             present = self._joint_positions()
@@ -132,7 +133,9 @@ class MsciSimArm(Robot):
     def _joint_positions(self) -> dict[str, float]:
         positions = {}
         for joint in JOINTS[:-1]:
-            positions[f"{joint}.pos"] = math.degrees(float(self._data.qpos[self._model.joint(joint).qposadr[0]]))
+            positions[f"{joint}.pos"] = math.degrees(
+                float(self._data.qpos[self._model.joint(joint).qposadr[0]])
+            )
         finger = float(self._data.qpos[self._model.joint("finger_left").qposadr[0]])
         positions["gripper.pos"] = 100.0 * finger / GRIPPER_OPENING_M
         return positions
@@ -206,8 +209,13 @@ class MsciScriptedLeader(Teleoperator):
         self._connected = False
 
     def _random_waypoint(self) -> dict[str, float]:
-        offsets = {"shoulder_pan": 30.0, "shoulder_lift": 25.0, "elbow_flex": 25.0, "wrist_flex": 25.0,
-                   "wrist_roll": 40.0}
+        offsets = {
+            "shoulder_pan": 30.0,
+            "shoulder_lift": 25.0,
+            "elbow_flex": 25.0,
+            "wrist_flex": 25.0,
+            "wrist_roll": 40.0,
+        }
         waypoint = {j: HOME[j] + self._rng.uniform(-o, o) for j, o in offsets.items()}
         waypoint["gripper"] = float(self._rng.choice([0.0, 90.0]))
         return waypoint

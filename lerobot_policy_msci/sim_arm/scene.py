@@ -14,8 +14,14 @@ JOINT_RANGES = {
     "wrist_roll": (-150.0, 150.0),
     "gripper": (0.0, 100.0),
 }
-HOME = {"shoulder_pan": 0.0, "shoulder_lift": -30.0, "elbow_flex": 60.0, "wrist_flex": 30.0, "wrist_roll": 0.0,
-        "gripper": 20.0}
+HOME = {
+    "shoulder_pan": 0.0,
+    "shoulder_lift": -30.0,
+    "elbow_flex": 60.0,
+    "wrist_flex": 30.0,
+    "wrist_roll": 0.0,
+    "gripper": 20.0,
+}
 CAMERAS = ("front", "wrist")
 GRIPPER_OPENING_M = 0.03  # finger travel at gripper = 0 (open); 100 is closed
 

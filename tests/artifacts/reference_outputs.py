@@ -29,8 +29,11 @@ def reference_outputs() -> dict[str, torch.Tensor]:
     policy = msci_policy({STATE: (4,), CAM: (3, 32, 32)}, 2, DEFAULT_NETWORK).train()
     config = policy.config
     optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
-    batch = {STATE: torch.randn(8, config.n_obs_steps, 4), CAM: torch.rand(8, config.n_obs_steps, 3, 32, 32),
-             "action": torch.rand(8, config.horizon, 2) * 2 - 1}
+    batch = {
+        STATE: torch.randn(8, config.n_obs_steps, 4),
+        CAM: torch.rand(8, config.n_obs_steps, 3, 32, 32),
+        "action": torch.rand(8, config.horizon, 2) * 2 - 1,
+    }
     out = {}
     for step in range(TRAINING_STEPS):
         loss, info = policy.forward(batch)
@@ -46,8 +49,12 @@ def reference_outputs() -> dict[str, torch.Tensor]:
         policy.update()
     policy.eval()
     torch.manual_seed(1)
-    out["actions"] = torch.stack([policy.select_action({STATE: batch[STATE][:2, -1], CAM: batch[CAM][:2, -1]})
-                                  for _ in range(config.n_action_steps + 1)])
+    out["actions"] = torch.stack(
+        [
+            policy.select_action({STATE: batch[STATE][:2, -1], CAM: batch[CAM][:2, -1]})
+            for _ in range(config.n_action_steps + 1)
+        ]
+    )
     return out
 
 
