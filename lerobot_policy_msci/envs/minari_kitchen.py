@@ -18,24 +18,16 @@ import numpy as np
 from tqdm import tqdm
 
 from .kitchen import TASK_DESCRIPTION, MsciKitchenEnv
-from .record_demos import KITCHEN_FEATURES, RecordingSummary
+from .record_demos import RecordingSummary, create_kitchen_dataset
 
 
 def convert_minari_kitchen(
     dataset_id: str, root: Path, repo_id: str, download: bool = True
 ) -> RecordingSummary:
     import minari
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     source = minari.load_dataset(dataset_id, download=download)
-    dataset = LeRobotDataset.create(
-        repo_id=repo_id,
-        fps=12,
-        features=KITCHEN_FEATURES,
-        root=root,
-        robot_type="franka_kitchen",
-        use_videos=False,
-    )
+    dataset = create_kitchen_dataset(repo_id, root)
     frames = 0
     start = time.perf_counter()
     for episode in tqdm(

@@ -51,6 +51,20 @@ KITCHEN_FEATURES = {
 }
 
 
+def create_kitchen_dataset(repo_id: str, root: Path | str | None):
+    """An empty LeRobotDataset of Franka Kitchen's features (12 fps, state only)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset.create(
+        repo_id=repo_id,
+        fps=12,
+        features=KITCHEN_FEATURES,
+        root=root,
+        robot_type="franka_kitchen",
+        use_videos=False,
+    )
+
+
 def run_kitchen_expert(env, seed: int, rng: np.random.Generator) -> tuple[list[dict], dict]:
     """One expert episode with a subtask order drawn from ``rng`` (as many subtasks as the env's
     ``num_subtasks``); returns its frames and the final info (``is_success``, ``completed``) with the
@@ -85,7 +99,6 @@ def record_kitchen(
     num_subtasks: int = len(SUBTASKS),
 ) -> RecordingSummary:
     import gymnasium as gym
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from . import KITCHEN_GYM_ID
 
@@ -95,14 +108,7 @@ def record_kitchen(
         start_noise_rad=start_noise_rad,
         num_subtasks=num_subtasks,
     )
-    dataset = LeRobotDataset.create(
-        repo_id=repo_id,
-        fps=12,
-        features=KITCHEN_FEATURES,
-        root=root,
-        robot_type="franka_kitchen",
-        use_videos=False,
-    )
+    dataset = create_kitchen_dataset(repo_id, root)
     return _record_successes(
         env, dataset, run_kitchen_expert, episodes, seed, TASK_DESCRIPTION, "kitchen expert"
     )
