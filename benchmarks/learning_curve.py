@@ -28,6 +28,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from msci_bench.overrides import policy_config
 from msci_bench.results import header_lines, line_chart, write_results
 from msci_bench.runs import BIN, run_logged
 from msci_bench.tasks import KITCHEN_ENV_ARGS, task_metrics
@@ -59,7 +60,7 @@ class Variant:
 
     @property
     def has_ema(self) -> bool:
-        return "--policy.use_ema_weights=true" in self.train_args
+        return policy_config([*DEMO_TRAIN_ARGS, *self.train_args]).use_ema_weights
 
 
 FAST = ("--policy.n_obs_steps=1", "--policy.actions_per_token=2")
