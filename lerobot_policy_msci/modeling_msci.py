@@ -231,28 +231,19 @@ class MsciPolicy(PreTrainedPolicy):
         self, prev_chunk_left_over: Tensor | None, inference_delay: int, execution_horizon: int | None
     ):
         """Wrap a velocity function in LeRobot's RTC guidance, which runs time the other way (noise at 1,
-        velocity toward the noise), over the actions from the current step on."""
-        start = self.config.n_obs_steps - 1
+        velocity toward the noise). RTC needs n_obs_steps = 1, so the chunk starts at the current step."""
         processor = self.rtc_processor
 
         def guide(velocity_fn: VelocityFn) -> VelocityFn:
             def guided(x: Tensor, t: Tensor, d: Tensor) -> Tensor:
-                past = x[:, :start]
-                velocity = {}
-
-                def reversed_velocity(future: Tensor) -> Tensor:
-                    velocity["full"] = velocity_fn(torch.cat([past, future], dim=1), t, d)
-                    return -velocity["full"][:, start:]
-
-                future = -processor.denoise_step(
-                    x[:, start:],
+                return -processor.denoise_step(
+                    x,
                     prev_chunk_left_over,
                     inference_delay,
                     1.0 - float(t[0]),
-                    reversed_velocity,
+                    lambda xt: -velocity_fn(xt, t, d),
                     execution_horizon,
                 )
-                return torch.cat([velocity["full"][:, :start], future], dim=1)
 
             return guided
 
