@@ -11,13 +11,14 @@ from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
 from lerobot.policies.rtc.configuration_rtc import RTCConfig
 
 from .aga import GRADIENT_MODES
+from .objectives import OBJECTIVE_BUILDERS
 from .shortcut import CONSISTENCY_SCHEDULES
 from .udit1d import check_udit1d_sizes
 
 logger = logging.getLogger(__name__)
 
 # "msci" is the method; the other two are the baselines it is compared with, on the same network.
-TRAINING_OBJECTIVES = ("msci", "flow_matching", "meanflow")
+TRAINING_OBJECTIVES = tuple(OBJECTIVE_BUILDERS)
 CONSISTENCY_REDUCTIONS = ("sum", "mean")
 
 

@@ -177,23 +177,22 @@ class MultiStepConsistency(TrainingObjective):
         return (1.0 - share) * losses["loss_fm"] + share * losses["loss_mc"]
 
 
+# The objectives by their ``training_objective`` name, each built from an ``MsciConfig``'s settings.
+OBJECTIVE_BUILDERS = {
+    "msci": lambda config: MultiStepConsistency(
+        config.consistency_fraction,
+        config.consistency_schedule,
+        config.consistency_schedule_steps,
+        config.num_step_levels,
+        config.ground_finest_teacher_step,
+        config.consistency_loss_reduction,
+        config.weight_losses_by_batch_share,
+    ),
+    "flow_matching": lambda config: FlowMatching(),
+    "meanflow": lambda config: MeanFlow(config.meanflow_adaptive_weight_power),
+}
+
+
 def make_objective(config) -> TrainingObjective:
-    """The objective named by ``config.training_objective`` (an ``MsciConfig``), with its settings."""
-    if config.training_objective == "flow_matching":
-        return FlowMatching()
-    if config.training_objective == "meanflow":
-        return MeanFlow(config.meanflow_adaptive_weight_power)
-    if config.training_objective == "msci":
-        return MultiStepConsistency(
-            config.consistency_fraction,
-            config.consistency_schedule,
-            config.consistency_schedule_steps,
-            config.num_step_levels,
-            config.ground_finest_teacher_step,
-            config.consistency_loss_reduction,
-            config.weight_losses_by_batch_share,
-        )
-    raise ValueError(
-        f"training_objective: expected one of 'msci', 'flow_matching', 'meanflow', "
-        f"got {config.training_objective!r}"
-    )
+    """The objective named by ``config.training_objective`` (validated by the config), with its settings."""
+    return OBJECTIVE_BUILDERS[config.training_objective](config)
