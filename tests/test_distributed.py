@@ -14,7 +14,7 @@ import psutil
 import pytest
 import torch
 from msci_bench.runs import BIN, run_cli
-from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
+from msci_bench.tiny_policy import SIX_STEP_RUN_ARGS, SMALL_NETWORK_ARGS
 from safetensors.torch import load_file
 from test_policy import _policy, _train_batch
 from test_train_cli import AGA_METRICS
@@ -156,12 +156,7 @@ def test_lerobot_train_with_amp(state_image_dataset, tmp_path):
             "--policy.use_amp=true",
             "--policy.aga_n_start=2",
             *SMALL_NETWORK_ARGS,
-            "--steps=6",
-            "--batch_size=4",
-            "--save_freq=6",
-            "--log_freq=3",
-            "--num_workers=0",
-            "--wandb.enable=false",
+            *SIX_STEP_RUN_ARGS,
             f"--output_dir={tmp_path / 'run'}",
         ],
         cwd=tmp_path,

@@ -9,7 +9,7 @@ import pytest
 from lerobot.robots.utils import make_robot_from_config
 from lerobot.teleoperators.utils import make_teleoperator_from_config
 from msci_bench.runs import BIN, run_cli
-from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
+from msci_bench.tiny_policy import SIX_STEP_RUN_ARGS, SMALL_NETWORK_ARGS
 
 from lerobot_policy_msci.sim_arm import (
     MsciScriptedLeaderConfig,
@@ -135,12 +135,7 @@ def workflow(tmp_path_factory):
             "--policy.device=cpu",
             *SMALL_NETWORK_ARGS,
             "--policy.n_obs_steps=1",
-            "--steps=6",
-            "--batch_size=4",
-            "--save_freq=6",
-            "--log_freq=3",
-            "--num_workers=0",
-            "--wandb.enable=false",
+            *SIX_STEP_RUN_ARGS,
             f"--output_dir={work / 'train'}",
         ]
     ).output

@@ -30,6 +30,15 @@ SMALL_NETWORK_ARGS = (
     "--policy.fusion_num_layers=1",
     "--policy.codebook_size=64",
 )
+# A six-step lerobot-train run at batch 4 that saves one checkpoint, in the main process, without wandb.
+SIX_STEP_RUN_ARGS = (
+    "--steps=6",
+    "--batch_size=4",
+    "--save_freq=6",
+    "--log_freq=3",
+    "--num_workers=0",
+    "--wandb.enable=false",
+)
 
 Shapes = Mapping[str, tuple[int, ...] | PolicyFeature]
 
