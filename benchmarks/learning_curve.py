@@ -63,11 +63,13 @@ class Variant:
         return policy_config([*DEMO_TRAIN_ARGS, *self.train_args]).use_ema_weights
 
 
-FAST = ("--policy.n_obs_steps=1", "--policy.actions_per_token=2")
+ONE_OBS = ("--policy.n_obs_steps=1",)
+FAST = (*ONE_OBS, "--policy.actions_per_token=2")
 EMA = ("--policy.use_ema_weights=true",)
 VARIANTS = {
     "demo": Variant((), "make demo's settings"),
     "demo_ema": Variant(EMA, "make demo's settings, moving average of the weights"),
+    "one_obs": Variant(ONE_OBS, "one observation step (no history window to load; what RTC requires)"),
     "fast": Variant(FAST, "one observation step (no history window to load), two actions per token"),
     "fast_ema": Variant((*FAST, *EMA), "fast, moving average of the weights"),
 }

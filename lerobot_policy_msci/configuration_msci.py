@@ -431,6 +431,14 @@ class MsciConfig(PreTrainedConfig):
             "None with Real-Time Chunking (RTC blends the chunks itself)",
             self.temporal_ensemble_coeff,
         )
+        if self.rtc_config is not None:
+            # LeRobot's engine pads the left-over to execution_horizon actions, which must fit in one chunk.
+            _require(
+                self.rtc_config.execution_horizon <= self.horizon,
+                "rtc_config.execution_horizon",
+                f"at most horizon={self.horizon} (the actions of one chunk); set --inference.rtc.execution_horizon",
+                self.rtc_config.execution_horizon,
+            )
 
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(

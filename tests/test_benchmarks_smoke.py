@@ -624,3 +624,38 @@ def test_latency_overrides_are_read_by_lerobots_parser(tmp_path):
     loaded = load_checkpoint(tmp_path, ["--policy.crop_is_random=false", "--policy.n_action_steps=2"])
     assert isinstance(loaded.config, MsciConfig)
     assert loaded.config.crop_is_random is False and loaded.config.n_action_steps == 2
+
+
+def test_rtc_kitchen_smoke_runs_every_engine_and_delay_in_simulated_time(tmp_path):
+    import rtc_kitchen
+
+    work, out = tmp_path / "work", tmp_path / "rtc.md"
+    assert rtc_kitchen.main(["--smoke", "--work-dir", str(work), "--out", str(out)]) == 0
+    results = json.loads(out.with_suffix(".json").read_text())["results"]
+    assert set(results) == set(rtc_kitchen.ENGINES)
+    assert all(set(by_delay) == {str(d) for d in rtc_kitchen.DELAYS} for by_delay in results.values())
+    # sync blocks while a chunk is generated: no idle tick without delay, idle ticks with one.
+    assert results["sync"]["0"]["idle_ticks"] == 0 < results["sync"]["3"]["idle_ticks"]
+    # rtc without added delay: a new chunk takes over at every tick, so no action comes from inside a chunk.
+    assert results["rtc"]["0"]["inside_jump"]["n"] == 0 < results["rtc"]["0"]["boundary_jump"]["n"]
+    assert out.with_name("rtc_success.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # Finished jobs are reused: a second run reads them instead of running episodes.
+    cached = sorted((work / "rtc_kitchen").rglob("*.json"))
+    assert len(cached) == len(rtc_kitchen.ENGINES) * len(rtc_kitchen.DELAYS)
+    mtimes = [p.stat().st_mtime_ns for p in cached]
+    assert rtc_kitchen.main(["--smoke", "--work-dir", str(work), "--out", str(out)]) == 0
+    assert [p.stat().st_mtime_ns for p in cached] == mtimes
+
+
+def test_rtc_sim_arm_smoke_times_lerobot_rollout_under_both_engines(tmp_path):
+    import rtc_sim_arm
+
+    out = tmp_path / "arm.md"
+    assert rtc_sim_arm.main(["--smoke", "--work-dir", str(tmp_path / "work"), "--out", str(out)]) == 0
+    results = json.loads(out.with_suffix(".json").read_text())["results"]
+    assert set(results) == {"sync", "rtc"}
+    for by_delay in results.values():
+        assert by_delay["1"]["commands"] > 0 and by_delay["1"]["chunks"] > 0
+    # A sync chunk generation sleeps a period inside the control tick, so that tick is late.
+    assert results["sync"]["1"]["late_ticks"] >= 1
+    assert "| rtc | 1 |" in out.read_text()

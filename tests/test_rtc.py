@@ -83,3 +83,10 @@ def test_rtc_refuses_an_observation_history():
     policy.config.rtc_config = RTCConfig()
     with pytest.raises(ValueError, match="n_obs_steps must be 1 for Real-Time Chunking.*got 2"):
         policy.init_rtc_processor()
+
+
+def test_rtc_refuses_an_execution_horizon_longer_than_the_chunk():
+    policy = _policy(horizon=8, n_action_steps=4)
+    policy.config.rtc_config = RTCConfig(execution_horizon=10)
+    with pytest.raises(ValueError, match=r"rtc_config.execution_horizon must be at most horizon=8.*got 10"):
+        policy.init_rtc_processor()
