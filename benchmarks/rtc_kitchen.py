@@ -13,8 +13,9 @@ follows LeRobot 0.6.1's rollout engines, whose queue (`ActionQueue`) and prefix 
 - sync (`--inference.type=sync`): the control loop blocks while a chunk is generated, so `delay` ticks pass
   with no new command (the actuators keep the last one: MuJoCo keeps `ctrl`) and the chunk starts from an
   observation `delay` ticks old; a chunk executes `n_action_steps` actions.
-- rtc (`--inference.type=rtc`): a background thread generates chunks back to back (LeRobot's queue threshold of
-  30 exceeds msci's 16-action chunks) while the robot executes the previous chunk's actions; the new chunk's
+- rtc (`--inference.type=rtc`): a background thread generates a chunk whenever at most `queue_threshold`
+  actions are queued (LeRobot's default of 30 exceeds msci's 16-action chunks, so chunks follow each other
+  back to back) while the robot executes the previous chunk's actions; the new chunk's
   first actions, those the delay used up, are dropped, and its prefix is guided toward the previous chunk's
   left-over. LeRobot measures the delay as the inference latency rounded up to whole periods, so an added
   delay of k periods is k + 1 periods under rtc (the chunk's own few milliseconds round up to one period).
@@ -67,6 +68,10 @@ class Engine:
     guided: bool = True  # rtc: the prefix guided toward the left-over (else plain chunks replace the queue)
     n_action_steps: int | None = None  # sync: actions executed per chunk (None: the checkpoint's)
     num_inference_steps: int | None = None  # None: the checkpoint's
+    # rtc: a chunk is asked for when at most this many actions are queued (`--inference.queue_threshold`;
+    # LeRobot's 30 exceeds msci's 16-action chunk, so chunks follow each other back to back).
+    queue_threshold: int = 30
+    execution_horizon: int = EXECUTION_HORIZON  # rtc: `--inference.rtc.execution_horizon`
 
 
 ENGINES = {
@@ -75,6 +80,12 @@ ENGINES = {
     "rtc": Engine("rtc, guided prefix, 1 NFE", rtc=True),
     "rtc_unguided": Engine("rtc's queue and timing with unguided chunks: what guidance adds", True, False),
     "rtc_4nfe": Engine("rtc, guided prefix, 4 Euler steps", rtc=True, num_inference_steps=4),
+    "rtc_every8": Engine(
+        "rtc asking for a chunk when 8 actions are left (queue_threshold=8, execution_horizon=8)",
+        rtc=True,
+        queue_threshold=8,
+        execution_horizon=8,
+    ),
 }
 
 
@@ -148,7 +159,7 @@ def load_policy(checkpoint: Path, engine: Engine):
     rtc_config = None
     if engine.rtc:
         # The smoke run's chunks are shorter than the execution horizon.
-        rtc_config = RTCConfig(execution_horizon=min(EXECUTION_HORIZON, policy.config.horizon))
+        rtc_config = RTCConfig(execution_horizon=min(engine.execution_horizon, policy.config.horizon))
         if not engine.guided:  # the whole chunk, as RTC's policy call returns it, with no guidance
             overrides["n_action_steps"] = policy.config.horizon
     if overrides:
@@ -162,7 +173,7 @@ def load_policy(checkpoint: Path, engine: Engine):
     return policy, preprocessor, postprocessor, rtc_config
 
 
-def run_batch(policy, preprocessor, postprocessor, rtc_config, seeds, delay, episode_length, record):
+def run_batch(policy, preprocessor, postprocessor, engine, rtc_config, seeds, delay, episode_length, record):
     """Run one lockstep batch of episodes under one engine and delay, adding to ``record``."""
     env = KitchenBatch(seeds, episode_length)
     n = len(seeds)
@@ -224,7 +235,7 @@ def run_batch(policy, preprocessor, postprocessor, rtc_config, seeds, delay, epi
                 pending, latency_known = None, True
                 chunk_id += 1
                 record.chunks += 1
-            if pending is None:
+            if pending is None and queues[0].qsize() <= engine.queue_threshold:
                 before = [q.get_action_index() for q in queues]
                 left_over = [q.get_left_over() for q in queues]
                 prev = None
@@ -297,7 +308,17 @@ def main(argv: list[str] | None = None) -> int:
             done = Episodes()
             for start in range(0, len(seeds), args.batch_size):
                 batch = seeds[start : start + args.batch_size]
-                run_batch(policy, preprocessor, postprocessor, rtc_config, batch, delay, episode_length, done)
+                run_batch(
+                    policy,
+                    preprocessor,
+                    postprocessor,
+                    ENGINES[name],
+                    rtc_config,
+                    batch,
+                    delay,
+                    episode_length,
+                    done,
+                )
             cache.parent.mkdir(parents=True, exist_ok=True)
             cache.write_text(json.dumps(dataclasses.asdict(done)))
         merged = results[name][delay]
@@ -336,18 +357,30 @@ def write_report(args, results: dict[str, dict[int, Episodes]], argv, episode_le
                 f"{100 * s['idle_fraction']:.0f}% | {b['mean']:.3f} / {b['p95']:.3f} | "
                 f"{i['mean']:.3f} / {i['p95']:.3f} |"
             )
-    if "rtc" in summaries and "sync" in summaries:
-        lines += ["", "One-sided Fisher exact p that rtc beats sync (and sync_chunk8) at each delay:", ""]
+    if "rtc" in summaries:
+        lines += [
+            "",
+            "rtc against each other engine, successes over all seeds, with one-sided Fisher exact p both ways:",
+            "",
+            "| delay | other engine | rtc | other | p (rtc higher) | p (other higher) |",
+            "|---|---|---|---|---|---|",
+        ]
         for delay in args.delays:
             rtc = summaries["rtc"][delay]
-            for other in ("sync", "sync_chunk8", "rtc_unguided"):
-                if other in summaries:
-                    o = summaries[other][delay]
-                    p = one_sided_fisher_p(rtc["successes"], rtc["episodes"], o["successes"], o["episodes"])
-                    lines.append(
-                        f"- delay {delay}: rtc {rtc['successes']} vs {other} {o['successes']}: p {p:.3g}"
-                    )
+            for other in (n for n in summaries if n != "rtc"):
+                o = summaries[other][delay]
+                rtc_higher = one_sided_fisher_p(
+                    rtc["successes"], rtc["episodes"], o["successes"], o["episodes"]
+                )
+                other_higher = one_sided_fisher_p(
+                    o["successes"], o["episodes"], rtc["successes"], rtc["episodes"]
+                )
+                lines.append(
+                    f"| {delay} | {other} | {rtc['successes']}/{rtc['episodes']} | {o['successes']}/{o['episodes']} "
+                    f"| {rtc_higher:.3g} | {other_higher:.3g} |"
+                )
     lines += ["", "Engines:", ""] + [f"- `{n}`: {ENGINES[n].description}" for n in summaries]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     stem = args.out.with_suffix("")
     line_chart(
         {n: (list(d), [d[k]["p1"] for k in d], [0.0] * len(d)) for n, d in summaries.items()},

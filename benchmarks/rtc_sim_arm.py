@@ -238,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=20.0, help="seconds of each rollout")
     parser.add_argument("--episodes", type=int, default=5, help="recorded scripted-leader episodes")
     parser.add_argument("--episode-s", type=float, default=10.0)
-    parser.add_argument("--train-steps", type=int, default=300)
+    parser.add_argument("--train-steps", type=int, default=100)
     parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--threads", type=int, default=1, help="torch threads of training and rollout")
     parser.add_argument("--work-dir", type=Path, default=Path("outputs/rtc_sim_arm"))
@@ -294,6 +294,7 @@ def write_report(args, out: Path, results: dict, argv: list[str]) -> None:
                 f"{iv['max']:.0f} | {s['late_ticks']}/{s['ticks']} | {s['ticks_without_command']} | {s['chunks']} | "
                 f"{b['mean']:.2f} / {b['p95']:.2f} | {i['mean']:.2f} / {i['p95']:.2f} |"
             )
+    out.parent.mkdir(parents=True, exist_ok=True)
     stem = out.with_suffix("")
     bar_chart(
         {f"{e} +{d}": s["rate_hz"] for e, by_delay in results.items() for d, s in by_delay.items()},
