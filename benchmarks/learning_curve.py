@@ -448,7 +448,8 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
                 f"{name} {b.steps} steps (a checkpoint every {b.save_every})" for name, b in budgets.items()
             )
             + f", batch {budget.batch_size}, cosine learning rate over each run's steps; {budget.num_workers} "
-            f"data-loading worker(s), {args.threads} torch thread(s) per process, each training alone on the machine",
+            f"data-loading worker(s), {args.threads} torch thread(s) per process, one training at a time (its minutes include whatever else ran on the "
+            "machine meanwhile)",
             f"demos: {budget.demo_episodes} scripted-expert episodes requested (`msci-record-demos --num-subtasks 1`)",
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "
             f"--seed {args.eval_seed} + training seed (never used to choose settings); training seeds {seeds}",
