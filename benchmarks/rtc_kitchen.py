@@ -97,6 +97,7 @@ class Episodes:
     boundary_jumps: list[float] = dataclasses.field(default_factory=list)
     inside_jumps: list[float] = dataclasses.field(default_factory=list)
     chunks: int = 0
+    p1_per_seed: list[float] = dataclasses.field(default_factory=list)
 
     def summary(self) -> dict:
         def stats(jumps):
@@ -110,6 +111,7 @@ class Episodes:
             "episodes": len(self.successes),
             "successes": sum(self.successes),
             "p1": sum(self.successes) / len(self.successes),
+            "p1_per_seed": self.p1_per_seed,
             "ticks": self.ticks,
             "idle_ticks": self.idle_ticks,
             "idle_fraction": self.idle_ticks / self.ticks,
@@ -324,8 +326,14 @@ def main(argv: list[str] | None = None) -> int:
         merged = results[name][delay]
         for field in dataclasses.fields(Episodes):
             setattr(merged, field.name, getattr(merged, field.name) + getattr(done, field.name))
+        merged.p1_per_seed.append(sum(done.successes) / len(done.successes))
     write_report(args, results, argv, episode_length)
     return 0
+
+
+def _spread(values: list[float]) -> float:
+    """The standard deviation over training seeds (0 for one seed)."""
+    return statistics.stdev(values) if len(values) > 1 else 0.0
 
 
 def write_report(args, results: dict[str, dict[int, Episodes]], argv, episode_length: int) -> None:
@@ -345,15 +353,16 @@ def write_report(args, results: dict[str, dict[int, Episodes]], argv, episode_le
         ],
     )
     lines += [
-        "| engine | delay (periods) | p1 | successes | ticks with no new command | jump at chunk start, mean / p95 "
+        "| engine | delay (periods) | p1 | p1 per seed | successes | ticks with no new command | jump at chunk start, mean / p95 "
         "| jump inside a chunk, mean / p95 |",
-        "|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, by_delay in summaries.items():
         for delay, s in by_delay.items():
             b, i = s["boundary_jump"], s["inside_jump"]
             lines.append(
-                f"| {name} | {delay} | {s['p1']:.2f} | {s['successes']}/{s['episodes']} | "
+                f"| {name} | {delay} | {s['p1']:.2f} | {' / '.join(f'{p:.2f}' for p in s['p1_per_seed'])} | "
+                f"{s['successes']}/{s['episodes']} | "
                 f"{100 * s['idle_fraction']:.0f}% | {b['mean']:.3f} / {b['p95']:.3f} | "
                 f"{i['mean']:.3f} / {i['p95']:.3f} |"
             )
@@ -383,9 +392,12 @@ def write_report(args, results: dict[str, dict[int, Episodes]], argv, episode_le
     args.out.parent.mkdir(parents=True, exist_ok=True)
     stem = args.out.with_suffix("")
     line_chart(
-        {n: (list(d), [d[k]["p1"] for k in d], [0.0] * len(d)) for n, d in summaries.items()},
+        {
+            n: (list(d), [d[k]["p1"] for k in d], [_spread(d[k]["p1_per_seed"]) for k in d])
+            for n, d in summaries.items()
+        },
         "added inference delay (control periods)",
-        "p1",
+        "p1 (mean over training seeds, whiskers: std)",
         "One-subtask Kitchen success under inference delay",
         Path(f"{stem}_success.png"),
         ylim=(0, 1),
