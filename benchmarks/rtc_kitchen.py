@@ -32,7 +32,6 @@ import argparse
 import dataclasses
 import json
 import logging
-import statistics
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,7 +46,7 @@ from lerobot.policies.rtc import ActionQueue
 from lerobot.policies.rtc.configuration_rtc import RTCConfig
 from lerobot.rollout.inference.rtc import _normalize_prev_actions_length
 from msci_bench.results import header_lines, line_chart, write_results
-from msci_bench.stats import one_sided_fisher_p
+from msci_bench.stats import mean_p95, mean_std, one_sided_fisher_p
 from msci_bench.tasks import TASKS
 from tqdm import tqdm
 
@@ -100,13 +99,6 @@ class Episodes:
     p1_per_seed: list[float] = dataclasses.field(default_factory=list)
 
     def summary(self) -> dict:
-        def stats(jumps):
-            return {
-                "mean": statistics.fmean(jumps) if jumps else float("nan"),
-                "p95": float(np.percentile(jumps, 95)) if jumps else float("nan"),
-                "n": len(jumps),
-            }
-
         return {
             "episodes": len(self.successes),
             "successes": sum(self.successes),
@@ -116,8 +108,8 @@ class Episodes:
             "idle_ticks": self.idle_ticks,
             "idle_fraction": self.idle_ticks / self.ticks,
             "chunks": self.chunks,
-            "boundary_jump": stats(self.boundary_jumps),
-            "inside_jump": stats(self.inside_jumps),
+            "boundary_jump": mean_p95(self.boundary_jumps),
+            "inside_jump": mean_p95(self.inside_jumps),
         }
 
 
@@ -331,11 +323,6 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _spread(values: list[float]) -> float:
-    """The standard deviation over training seeds (0 for one seed)."""
-    return statistics.stdev(values) if len(values) > 1 else 0.0
-
-
 def write_report(args, results: dict[str, dict[int, Episodes]], argv, episode_length: int) -> None:
     summaries = {name: {d: r.summary() for d, r in by_delay.items()} for name, by_delay in results.items()}
     command = "python benchmarks/rtc_kitchen.py " + " ".join(sys.argv[1:] if argv is None else argv)
@@ -393,7 +380,7 @@ def write_report(args, results: dict[str, dict[int, Episodes]], argv, episode_le
     stem = args.out.with_suffix("")
     line_chart(
         {
-            n: (list(d), [d[k]["p1"] for k in d], [_spread(d[k]["p1_per_seed"]) for k in d])
+            n: (list(d), [d[k]["p1"] for k in d], [mean_std(d[k]["p1_per_seed"])[1] for k in d])
             for n, d in summaries.items()
         },
         "added inference delay (control periods)",

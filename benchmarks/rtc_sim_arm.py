@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import bisect
 import json
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -33,6 +32,7 @@ from pathlib import Path
 import numpy as np
 from msci_bench.results import bar_chart, header_lines, write_results
 from msci_bench.runs import BIN, run_cli
+from msci_bench.stats import mean_p95, percentile
 from tqdm import tqdm
 
 RESULTS = Path(__file__).parent / "results" / "rtc_sim_arm"
@@ -188,27 +188,20 @@ def tick_stats(events: list[dict], fps: int, engine: str) -> dict:
         new_chunk = bisect.bisect(takeovers, after["t"]) != bisect.bisect(takeovers, before["t"])
         (boundary if new_chunk else inside).append(jump)
 
-    def summary(values):
-        return {
-            "mean": statistics.fmean(values) if values else float("nan"),
-            "p95": float(np.percentile(values, 95)) if values else float("nan"),
-            "n": len(values),
-        }
-
     return {
         "ticks": len(ticks),
         "commands": len(sends),
         "rate_hz": (len(ticks) - 1) / (ticks[-1] - ticks[0]),
         "interval_ms": {
             "median": 1000 * float(np.median(intervals)),
-            "p95": 1000 * float(np.percentile(intervals, 95)),
+            "p95": 1000 * percentile(list(intervals), 0.95),
             "max": 1000 * float(intervals.max()),
         },
         "late_ticks": int((intervals > (1 + LATE_FRACTION) * period).sum()),
         "ticks_without_command": int((sent_per_tick == 0).sum()),
         "chunks": len(takeovers),
-        "boundary_jump": summary(boundary),
-        "inside_jump": summary(inside),
+        "boundary_jump": mean_p95(boundary),
+        "inside_jump": mean_p95(inside),
     }
 
 

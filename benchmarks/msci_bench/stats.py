@@ -33,6 +33,13 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[max(0, math.ceil(q * len(ordered)) - 1)]
 
 
+def mean_p95(values: list[float]) -> dict:
+    """The mean, the 95th percentile and the count (NaN statistics for no values)."""
+    if not values:
+        return {"mean": float("nan"), "p95": float("nan"), "n": 0}
+    return {"mean": statistics.fmean(values), "p95": percentile(values, 0.95), "n": len(values)}
+
+
 def mean_std(values: list[float]) -> tuple[float, float]:
     """The mean and the sample standard deviation (0 for a single value)."""
     return statistics.fmean(values), (statistics.stdev(values) if len(values) > 1 else 0.0)
