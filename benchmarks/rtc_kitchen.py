@@ -156,9 +156,8 @@ def load_policy(checkpoint: Path, engine: Engine):
         rtc_config = RTCConfig(execution_horizon=min(engine.execution_horizon, policy.config.horizon))
         if not engine.guided:  # the whole chunk, as RTC's policy call returns it, with no guidance
             overrides["n_action_steps"] = policy.config.horizon
-    if overrides:
+    if overrides:  # run_batch resets the policy, which sizes its queues from the new config
         policy.config = dataclasses.replace(policy.config, **overrides)
-        policy.reset()
     if engine.rtc and engine.guided:
         policy.config.rtc_config = rtc_config  # what lerobot-rollout --inference.type=rtc does
         policy.init_rtc_processor()
