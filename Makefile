@@ -17,7 +17,7 @@ for c in "$${PYTHON:-}" python3.12 $$(ls -d $$pyenvs/3.12*/bin/python3 2>/dev/nu
 done; echo "No Python >= 3.12 found: install one (LeRobot 0.6 needs it) or set PYTHON=/path/to/python3.12" >&2; exit 1
 endef
 
-.PHONY: test env demo clean
+.PHONY: test env demo gpu-bundle clean
 
 # One stamp per extras set: `.installed-test` (what the suite needs), `.installed-sim` (the demo's).
 $(VENV)/.installed-%: pyproject.toml
@@ -35,6 +35,10 @@ test: env
 
 demo: $(VENV)/.installed-sim
 	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" bash examples/demo.sh
+
+# What benchmarks/gpu_suite.sh installs on a GPU machine without network (.gpu/, about 55 MB).
+gpu-bundle: $(VENV)/.installed-$(EXTRAS)
+	$(PY) benchmarks/gpu_bundle.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache

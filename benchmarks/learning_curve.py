@@ -66,12 +66,31 @@ class Variant:
 ONE_OBS = ("--policy.n_obs_steps=1",)
 FAST = (*ONE_OBS, "--policy.actions_per_token=2")
 EMA = ("--policy.use_ema_weights=true",)
+# make demo's AdamW with the learning rate held at its peak after the warm-up (stock lerobot-train options; a
+# decay to 5e-4 is no decay), so that a checkpoint mid-run is what a shorter run would end with.
+CONSTANT_LR = (
+    "--use_policy_training_preset=false",
+    "--optimizer.type=adamw",
+    "--optimizer.lr=5e-4",
+    "--optimizer.betas=[0.95,0.999]",
+    "--optimizer.weight_decay=1e-6",
+    "--optimizer.grad_clip_norm=10",
+    "--scheduler.type=cosine_decay_with_warmup",
+    "--scheduler.num_warmup_steps=200",
+    "--scheduler.num_decay_steps=1",
+    "--scheduler.peak_lr=5e-4",
+    "--scheduler.decay_lr=5e-4",
+)
 VARIANTS = {
     "demo": Variant((), "make demo's settings"),
     "demo_ema": Variant(EMA, "make demo's settings, moving average of the weights"),
     "one_obs": Variant(ONE_OBS, "one observation step (no history window to load; what RTC requires)"),
     "fast": Variant(FAST, "one observation step (no history window to load), two actions per token"),
     "fast_ema": Variant((*FAST, *EMA), "fast, moving average of the weights"),
+    "one_obs_ema_const": Variant(
+        (*ONE_OBS, *EMA, *CONSTANT_LR),
+        "one observation step, moving average of the weights, learning rate constant after the warm-up",
+    ),
 }
 THRESHOLDS = (0.5, 0.8, 0.95)
 # A budget's success is the mean over its last checkpoints, not the best one (Diffusion Policy averages its last 10).
@@ -89,6 +108,7 @@ class Budget:
     num_workers: int
     extra_train_args: tuple[str, ...] = ()
     episode_length: int = 200
+    device: str = "cpu"  # where lerobot-train and lerobot-eval run
 
 
 SMOKE = Budget(
@@ -160,7 +180,7 @@ def train_command(variant: Variant, seed: int, demos: Path, run_dir: Path, budge
         *variant.train_args,
         f"--policy.consistency_schedule_steps={budget.steps}",
         "--policy.push_to_hub=false",
-        "--policy.device=cpu",
+        f"--policy.device={budget.device}",
         f"--steps={budget.steps}",
         f"--batch_size={budget.batch_size}",
         f"--save_freq={budget.save_every}",
@@ -262,7 +282,7 @@ def evaluate(
         f"--env.episode_length={budget.episode_length}",
         f"--eval.n_episodes={budget.eval_episodes}",
         f"--eval.batch_size={budget.eval_batch_size}",
-        "--policy.device=cpu",
+        f"--policy.device={budget.device}",
         *policy_args,
         f"--seed={eval_seed}",
         f"--output_dir={out_dir}",
@@ -348,9 +368,25 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         default=None,
         help="steps at which average-weight variants are also scored with the online weights "
-        "(default: the last three checkpoints)",
+        "(default: the last three scored checkpoints)",
+    )
+    parser.add_argument(
+        "--eval-steps",
+        nargs="*",
+        type=int,
+        default=None,
+        help="score only the checkpoints at these steps (default: every checkpoint)",
     )
     parser.add_argument("--num-workers", type=int, default=1, help="lerobot-train's data-loading processes")
+    parser.add_argument(
+        "--device", default="cpu", help="where lerobot-train and lerobot-eval run (cpu, cuda)"
+    )
+    parser.add_argument(
+        "--train-jobs",
+        type=int,
+        default=1,
+        help="trainings at a time (1: each alone, so its minutes are its own; more share the machine)",
+    )
     parser.add_argument(
         "--threads", type=int, default=1, help="torch threads of each training and evaluation"
     )
@@ -383,6 +419,7 @@ def main(argv: list[str] | None = None) -> int:
             args.eval_episodes,
             min(10, args.eval_episodes),
             args.num_workers,
+            device=args.device,
         )
     )
     budgets = {
@@ -396,19 +433,22 @@ def main(argv: list[str] | None = None) -> int:
         for i, name in enumerate(args.variants)
     }
     demos = record_demos(args.work_dir, budget)
-    runs = {}
-    for name in tqdm(args.variants, desc="variants"):
-        for seed in args.seeds:
-            runs[(name, seed)] = train(
-                name, VARIANTS[name], seed, demos, args.work_dir, budgets[name], args.threads
-            )
+
+    def train_run(run: tuple[str, int]) -> dict:
+        name, seed = run
+        return train(name, VARIANTS[name], seed, demos, args.work_dir, budgets[name], args.threads)
+
+    trainings = [(name, seed) for name in args.variants for seed in args.seeds]
+    with ThreadPoolExecutor(args.train_jobs) as pool:
+        timings = tqdm(pool.map(train_run, trainings), total=len(trainings), desc="lerobot-train")
+        runs = dict(zip(trainings, timings, strict=True))
     if args.train_only:
         return 0
 
     points = {}  # (label, seed) -> [(step, minutes, result)]
     jobs = []
     for (name, seed), seconds in runs.items():
-        steps = sorted(seconds)
+        steps = sorted(step for step in seconds if args.eval_steps is None or step in args.eval_steps)
         online_at = set(steps[-3:] if args.online_at is None else args.online_at)
         for step in steps:
             checkpoint = args.work_dir / "train" / name / f"seed{seed}" / "checkpoints" / f"{step:06d}"
@@ -447,8 +487,10 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
             + "; ".join(
                 f"{name} {b.steps} steps (a checkpoint every {b.save_every})" for name, b in budgets.items()
             )
-            + f", batch {budget.batch_size}, cosine learning rate over each run's steps; {budget.num_workers} "
-            f"data-loading worker(s), {args.threads} torch thread(s) per process, one training at a time (its minutes include whatever else ran on the "
+            + f", batch {budget.batch_size}, make demo's cosine learning rate over each run's steps unless the variant "
+            f"sets another; {budget.num_workers} "
+            f"data-loading worker(s), {args.threads} torch thread(s) per process, device {budget.device}, "
+            f"{args.train_jobs} training(s) at a time (a checkpoint's minutes include whatever else ran on the "
             "machine meanwhile)",
             f"demos: {budget.demo_episodes} scripted-expert episodes requested (`msci-record-demos --num-subtasks 1`)",
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "

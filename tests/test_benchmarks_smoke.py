@@ -1,7 +1,10 @@
 """The benchmark commands run in a tiny smoke mode and produce their tables (no timing is asserted)."""
 
 import json
+import os
 import shutil
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -659,3 +662,43 @@ def test_rtc_sim_arm_smoke_times_lerobot_rollout_under_both_engines(tmp_path):
     # A sync chunk generation sleeps a period inside the control tick, so that tick is late.
     assert results["sync"]["1"]["late_ticks"] >= 1
     assert "| rtc | 1 |" in out.read_text()
+
+
+def test_gpu_suite_smoke_installs_its_bundle_in_a_fresh_venv_and_runs_the_learning_curve_there(tmp_path):
+    """The GPU script's smoke mode on this CPU: a bundle of wheels (LeRobot's, fetched from the package index, and
+    this plugin's) is installed with no network into a fresh venv that also sees this environment's packages,
+    and the learning-curve smoke runs from that venv's console scripts, two trainings at a time."""
+    import gpu_bundle
+    import lerobot
+
+    wheels = tmp_path / "wheels"
+    pip = [sys.executable, "-m", "pip"]
+    subprocess.run(
+        [*pip, "download", "-q", "--no-deps", "-d", wheels, f"lerobot=={lerobot.__version__}"], check=True
+    )
+    subprocess.run(
+        [*pip, "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", wheels, gpu_bundle.REPO], check=True
+    )
+    gpu_bundle.pack(sorted(wheels.glob("*.whl")), tmp_path / "bundle" / "wheels.tar.xz")
+    out, venv = tmp_path / "out", tmp_path / "venv"
+    env = {
+        **os.environ,
+        "PYTHON": sys.executable,
+        "MSCI_BUNDLE": str(tmp_path / "bundle"),
+        "MSCI_VENV": str(venv),
+        "MSCI_WORK": str(tmp_path / "work"),
+    }
+    suite = gpu_bundle.REPO / "benchmarks" / "gpu_suite.sh"
+    subprocess.run(["bash", suite, out, "--smoke"], env=env, check=True)
+    machine = (out / "machine.txt").read_text()
+    site = next((venv / "lib").glob("python3*/site-packages"))
+    assert f"lerobot {lerobot.__version__}" in machine
+    assert f"plugin imported from {site / 'lerobot_policy_msci'}" in machine
+    assert (venv / "bin" / "lerobot-train").is_file() and (venv / "bin" / "msci-record-demos").is_file()
+    # The trainings ran from the venv's console scripts.
+    timing = json.loads((tmp_path / "work" / "train" / "demo" / "seed0.timing.json").read_text())
+    assert timing["command"][0] == str(venv / "bin" / "lerobot-train")
+    text = (out / "kitchen_learning_curve.md").read_text()
+    assert "| demo | 4 |" in text and "| fast_ema | 4 |" in text and "2 training(s) at a time" in text
+    for plot in ("kitchen_learning_curve_vs_minutes.png", "kitchen_learning_curve_vs_steps.png"):
+        assert (out / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

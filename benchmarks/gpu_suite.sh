@@ -1,0 +1,70 @@
+#!/usr/bin/env bash
+# The Kitchen learning-curve suite on one GPU machine without network, in one command:
+#
+#   make gpu-bundle                              # here, with network: .gpu/ (wheels and EGL libraries)
+#   bash benchmarks/gpu_suite.sh OUT_DIR         # there: about 10 minutes on one H100 with 16 cores
+#   bash benchmarks/gpu_suite.sh OUT_DIR --smoke # a few minutes on a CPU; what the test suite runs
+#   bash benchmarks/gpu_suite.sh OUT_DIR --variants demo --steps 1400   # learning_curve.py arguments override
+#
+# The machine needs Python >= 3.12 with torch. Everything else comes from the bundle ($MSCI_BUNDLE, default .gpu;
+# benchmarks/gpu_bundle.py): its wheels are installed with no network into a fresh venv ($MSCI_VENV) that also
+# sees the machine's own packages, the wheels taking precedence. Without a bundle the suite runs in $PYTHON's
+# environment as it is. The bundle's EGL libraries (lerobot-eval renders 10 episodes to video) are unpacked when
+# the machine lacks libEGL. With the device tool: carry [".gpu"].
+# Results (markdown table, JSON, plots, the runner's log) go to OUT_DIR; checkpoints stay in $MSCI_WORK.
+set -euo pipefail
+
+out=${1:?usage: benchmarks/gpu_suite.sh OUT_DIR [--smoke | learning_curve.py arguments]}
+shift
+repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+py=${PYTHON:-python3}
+bundle=${MSCI_BUNDLE:-$repo/.gpu}
+venv=${MSCI_VENV:-/tmp/msci_gpu_venv}
+work=${MSCI_WORK:-/tmp/msci_gpu_work}
+mkdir -p "$out"
+out=$(cd "$out" && pwd)
+
+if [ -d "$bundle/gl" ] && ! ldconfig -p | grep -q libEGL.so.1; then
+  for deb in "$bundle"/gl/*.deb; do dpkg -x "$deb" /; done
+  ldconfig
+fi
+
+if [ -f "$bundle/wheels.tar.xz" ]; then
+  rm -rf "$venv"
+  mkdir -p "$venv/wheels"
+  tar -xJf "$bundle/wheels.tar.xz" -C "$venv/wheels"
+  "$py" -m venv --without-pip "$venv"
+  machine_site=$("$py" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')
+  venv_site=$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')
+  # A path line would skip the machine's own .pth files; addsitedir processes them.
+  echo "import site; site.addsitedir('$machine_site')" >"$venv_site/machine_packages.pth"
+  # --ignore-installed: a distribution the machine already has is still installed into the venv, in its version.
+  "$venv/bin/python" -m pip install --quiet --no-index --no-deps --ignore-installed --no-compile \
+    --no-cache-dir "$venv"/wheels/*.whl
+  py=$venv/bin/python
+fi
+
+# From another folder than the repo's, so that the plugin is imported as installed.
+(cd /tmp && "$py" -) <<'EOF' | tee "$out/machine.txt"
+import os, platform, torch, lerobot, lerobot_policy_msci
+gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "none"
+print(f"{platform.node()}: {os.cpu_count()} cores, GPU {gpu}, torch {torch.__version__}, lerobot {lerobot.__version__}")
+print(f"plugin imported from {os.path.dirname(lerobot_policy_msci.__file__)}")
+EOF
+
+cd "$repo/benchmarks"
+export MUJOCO_GL=egl HF_HUB_OFFLINE=1 PYTHONUNBUFFERED=1
+if [ "${1:-}" = "--smoke" ]; then
+  args=(--smoke --train-jobs 2)
+else
+  # Three seeds trained side by side on the one GPU. LeRobot's loader (about 6 ms a sample with one observation
+  # step, 13 with two) is what limits a step there, so each training gets 4 of the 16 cores for its workers;
+  # then 14 evaluations run at a time on the CPU cores.
+  args=(
+    --variants one_obs_ema_const --seeds 0 1 2 --steps 2800 --save-every 280
+    --eval-steps 1400 2240 2520 2800 --eval-seed 300000 --device cuda --train-jobs 3 --num-workers 4
+    --threads 1 --eval-jobs 14 "$@"
+  )
+fi
+"$py" learning_curve.py "${args[@]}" --work-dir "$work" --out "$out/kitchen_learning_curve.md" \
+  2>&1 | tee "$out/runner.log"
