@@ -28,6 +28,11 @@ if [ -d "$bundle/gl" ] && ! ldconfig -p | grep -q libEGL.so.1; then
   for deb in "$bundle"/gl/*.deb; do dpkg -x "$deb" /; done
   ldconfig
 fi
+# Where the device tool's machines keep NVIDIA's EGL vendor file (its README).
+nvidia_egl=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
+if [ -f "$nvidia_egl" ] && [ -z "${__EGL_VENDOR_LIBRARY_FILENAMES:-}" ]; then
+  export __EGL_VENDOR_LIBRARY_FILENAMES=$nvidia_egl
+fi
 
 if [ -f "$bundle/wheels.tar.xz" ]; then
   rm -rf "$venv"

@@ -109,6 +109,7 @@ class Budget:
     extra_train_args: tuple[str, ...] = ()
     episode_length: int = 200
     device: str = "cpu"  # where lerobot-train and lerobot-eval run
+    demo_action_noise: float = 0.0  # msci-record-demos --action-noise (DART)
 
 
 SMOKE = Budget(
@@ -307,10 +308,20 @@ def evaluate(
 
 
 def record_demos(work: Path, budget: Budget) -> Path:
-    root = work / "demos"
-    work.mkdir(parents=True, exist_ok=True)
+    """The work dir's demos, recorded once: into a temporary folder that becomes ``demos`` only when the
+    recording has finished, with its settings beside it; a work dir whose demos were recorded with other
+    settings is refused (demos from before the settings were kept are reused as they are)."""
+    root, settings_file = work / "demos", work / "demos.json"
+    settings = {"episodes": budget.demo_episodes, "action_noise": budget.demo_action_noise}
+    if settings_file.is_file() and json.loads(settings_file.read_text()) != settings:
+        raise SystemExit(
+            f"{root} holds demos recorded with {settings_file.read_text()}, not {settings}; use another "
+            "--work-dir or delete it"
+        )
     if not (root / "meta" / "info.json").is_file():
-        shutil.rmtree(root, ignore_errors=True)
+        work.mkdir(parents=True, exist_ok=True)
+        partial = work / "demos.partial"
+        shutil.rmtree(partial, ignore_errors=True)
         run_logged(
             [
                 str(BIN / "msci-record-demos"),
@@ -320,14 +331,19 @@ def record_demos(work: Path, budget: Budget) -> Path:
                 "1",
                 "--episodes",
                 str(budget.demo_episodes),
+                "--action-noise",
+                str(budget.demo_action_noise),
                 "--root",
-                str(root),
+                str(partial),
                 "--repo-id",
                 f"local/{TASK}_curve",
             ],
             work / "record.log",
             threads=1,
         )
+        partial.rename(root)
+    if not settings_file.is_file():
+        settings_file.write_text(json.dumps(settings))
     return root
 
 
@@ -358,6 +374,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--demo-episodes", type=int, default=80)
+    parser.add_argument(
+        "--demo-action-noise",
+        type=float,
+        default=0.0,
+        help="Gaussian noise on the actions the expert executes while recording, the recorded actions "
+        "staying its own (DART; msci-record-demos --action-noise)",
+    )
     parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument(
         "--eval-seed", type=int, default=200_000, help="evaluation seed base; + the training seed"
@@ -420,6 +443,7 @@ def main(argv: list[str] | None = None) -> int:
             min(10, args.eval_episodes),
             args.num_workers,
             device=args.device,
+            demo_action_noise=args.demo_action_noise,
         )
     )
     budgets = {
@@ -492,7 +516,8 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
             f"data-loading worker(s), {args.threads} torch thread(s) per process, device {budget.device}, "
             f"{args.train_jobs} training(s) at a time (a checkpoint's minutes include whatever else ran on the "
             "machine meanwhile)",
-            f"demos: {budget.demo_episodes} scripted-expert episodes requested (`msci-record-demos --num-subtasks 1`)",
+            f"demos: {budget.demo_episodes} scripted-expert episodes requested (`msci-record-demos --num-subtasks 1 "
+            f"--action-noise {budget.demo_action_noise}`)",
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "
             f"--seed {args.eval_seed} + training seed (never used to choose settings); training seeds {seeds}",
             "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",

@@ -2,6 +2,7 @@
 
 import json
 from functools import partial
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -84,6 +85,38 @@ def test_one_subtask_episode_succeeds_and_ends_at_its_first_subtask():
     assert len(frames) < 200  # it ended at the success, not at the time limit
     with pytest.raises(ValueError, match="num_subtasks must be in 1..4, got 0"):
         MsciKitchenEnv(num_subtasks=0)
+
+
+def test_action_noise_perturbs_what_the_env_executes_and_records_the_experts_own_actions():
+    """DART demos: the env runs the expert's action plus noise, the frame keeps the expert's action (the
+    one it chose in the state it was in), and the expert corrects its way to the subtask regardless."""
+    from lerobot_policy_msci.envs.record_demos import run_kitchen_expert
+
+    class ExecutedActions(gym.Wrapper):
+        def reset(self, **kwargs):
+            self.executed = []
+            return self.env.reset(**kwargs)
+
+        def step(self, action):
+            self.executed.append(np.array(action))
+            return self.env.step(action)
+
+    env = ExecutedActions(gym.make(KITCHEN_GYM_ID, max_episode_steps=200, num_subtasks=1))
+    clean, clean_info = run_kitchen_expert(env, seed=0, rng=np.random.default_rng(0))
+    assert np.array_equal(np.stack([f["action"] for f in clean]), np.stack(env.executed))
+    noisy, noisy_info = run_kitchen_expert(env, seed=0, rng=np.random.default_rng(0), action_noise=0.2)
+    env.close()
+    recorded, executed = np.stack([f["action"] for f in noisy]), np.stack(env.executed)
+    assert noisy_info["order"] == clean_info["order"] and noisy_info["is_success"]
+    assert np.array_equal(recorded[0], clean[0]["action"])  # the same start, the same first choice
+    low, high = env.action_space.low, env.action_space.high
+    inside = (executed > low) & (executed < high)  # clipping leaves the rest of the noise as it was drawn
+    assert 0.15 < (executed - recorded)[inside].std() < 0.25
+    assert not np.allclose(noisy[-1]["observation.state"], clean[-1]["observation.state"])
+    from lerobot_policy_msci.envs.record_demos import record_kitchen
+
+    with pytest.raises(ValueError, match="action_noise must be >= 0, got -0.1"):
+        record_kitchen(Path("/nonexistent"), "local/x", episodes=1, action_noise=-0.1)
 
 
 def test_kitchen_metrics():

@@ -12,6 +12,7 @@ dataset whose features are what the task's env type gives the policy at evaluati
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -65,15 +66,22 @@ def create_kitchen_dataset(repo_id: str, root: Path | str | None):
     )
 
 
-def run_kitchen_expert(env, seed: int, rng: np.random.Generator) -> tuple[list[dict], dict]:
+def run_kitchen_expert(
+    env, seed: int, rng: np.random.Generator, action_noise: float = 0.0
+) -> tuple[list[dict], dict]:
     """One expert episode with a subtask order drawn from ``rng`` (as many subtasks as the env's
     ``num_subtasks``); returns its frames and the final info (``is_success``, ``completed``) with the
-    ``order`` added."""
+    ``order`` added. With ``action_noise`` > 0 the env executes the expert's action plus Gaussian noise of
+    that standard deviation while the frame keeps the expert's own action (DART, Laskey et al. 2017): the
+    demos then show the expert correcting from states off its own path."""
     from .kitchen_expert import KitchenIKExpert
 
     obs, _ = env.reset(seed=seed)
     order = [str(task) for task in rng.permutation(SUBTASKS)[: env.unwrapped.num_subtasks]]
     expert = KitchenIKExpert(order)
+    # Its own generator, so that the noise leaves the subtask orders of later episodes as they were.
+    noise_rng = np.random.default_rng([seed, 1])
+    low, high = env.action_space.low, env.action_space.high
     frames = []
     while True:
         action = expert.act(env.unwrapped.kitchen).astype(np.float32)
@@ -84,7 +92,10 @@ def run_kitchen_expert(env, seed: int, rng: np.random.Generator) -> tuple[list[d
                 "action": action,
             }
         )
-        obs, _, terminated, truncated, info = env.step(action)
+        executed = action
+        if action_noise > 0:
+            executed = np.clip(action + noise_rng.normal(0.0, action_noise, action.shape), low, high)
+        obs, _, terminated, truncated, info = env.step(executed.astype(np.float32))
         if terminated or truncated:
             return frames, {**info, "order": order}
 
@@ -97,7 +108,10 @@ def record_kitchen(
     episode_length: int = 450,
     start_noise_rad: float = 0.03,
     num_subtasks: int = len(SUBTASKS),
+    action_noise: float = 0.0,
 ) -> RecordingSummary:
+    if action_noise < 0:
+        raise ValueError(f"action_noise must be >= 0, got {action_noise}")
     import gymnasium as gym
 
     from . import KITCHEN_GYM_ID
@@ -109,9 +123,8 @@ def record_kitchen(
         num_subtasks=num_subtasks,
     )
     dataset = create_kitchen_dataset(repo_id, root)
-    return _record_successes(
-        env, dataset, run_kitchen_expert, episodes, seed, TASK_DESCRIPTION, "kitchen expert"
-    )
+    run_expert = functools.partial(run_kitchen_expert, action_noise=action_noise)
+    return _record_successes(env, dataset, run_expert, episodes, seed, TASK_DESCRIPTION, "kitchen expert")
 
 
 def _record_successes(
@@ -315,6 +328,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--start-noise-rad", type=float, default=0.03, help="kitchen only")
     parser.add_argument(
+        "--action-noise",
+        type=float,
+        default=0.0,
+        help="kitchen only: standard deviation of Gaussian noise added to the executed expert actions, "
+        "the recorded actions staying the expert's (DART); 0 records the expert as it is",
+    )
+    parser.add_argument(
         "--num-subtasks",
         type=int,
         default=len(SUBTASKS),
@@ -346,6 +366,7 @@ def main(argv: list[str] | None = None) -> int:
             args.episode_length or 450,
             args.start_noise_rad,
             args.num_subtasks,
+            args.action_noise,
         )
     elif args.task == "pusht":
         summary = record_pusht(
