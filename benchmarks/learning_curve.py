@@ -87,6 +87,17 @@ VARIANTS = {
     "one_obs": Variant(ONE_OBS, "one observation step (no history window to load; what RTC requires)"),
     "fast": Variant(FAST, "one observation step (no history window to load), two actions per token"),
     "fast_ema": Variant((*FAST, *EMA), "fast, moving average of the weights"),
+    # The other methods on the same network, one observation step and schedule (AGA is off in the base).
+    "one_obs_shortcut": Variant(
+        (*ONE_OBS, "--policy.consistency_schedule=2"),
+        "the paper's Shortcut baseline: 2-step consistency targets",
+    ),
+    "one_obs_flow_matching": Variant(
+        (*ONE_OBS, "--policy.training_objective=flow_matching"), "plain flow matching, Euler at d = 0"
+    ),
+    "one_obs_meanflow": Variant(
+        (*ONE_OBS, "--policy.training_objective=meanflow"), "MeanFlow's average-velocity objective"
+    ),
     "one_obs_ema_const": Variant(
         (*ONE_OBS, *EMA, *CONSTANT_LR),
         "one observation step, moving average of the weights, learning rate constant after the warm-up",

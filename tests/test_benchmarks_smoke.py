@@ -561,6 +561,17 @@ def test_inference_settings_smoke_scores_one_checkpoint_under_each_setting(tmp_p
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_every_learning_curve_variant_is_a_valid_lerobot_train_command(tmp_path):
+    import learning_curve
+    from msci_bench.overrides import train_config
+
+    budget = learning_curve.Budget(28, 14, 8, 2, 1, 1, 0)
+    for name, variant in learning_curve.VARIANTS.items():
+        cmd = learning_curve.train_command(variant, 0, tmp_path / "demos", tmp_path / name, budget)
+        config = train_config(cmd[1:])
+        assert config.policy.type == "msci" and config.steps == 28, name
+
+
 def test_learning_curve_drops_partial_checkpoints(tmp_path):
     import learning_curve
 
