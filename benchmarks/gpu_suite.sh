@@ -24,7 +24,8 @@ work=${MSCI_WORK:-/tmp/msci_gpu_work}
 mkdir -p "$out"
 out=$(cd "$out" && pwd)
 
-if [ -d "$bundle/gl" ] && ! ldconfig -p | grep -q libEGL.so.1; then
+# grep without -q reads all of ldconfig's output: -q's early exit would fail the pipeline under pipefail.
+if [ -d "$bundle/gl" ] && ! ldconfig -p | grep libEGL.so.1 >/dev/null; then
   for deb in "$bundle"/gl/*.deb; do dpkg -x "$deb" /; done
   ldconfig
 fi
@@ -64,11 +65,11 @@ if [ "${1:-}" = "--smoke" ]; then
 else
   # Three seeds trained side by side on the one GPU. LeRobot's loader (about 6 ms a sample with one observation
   # step, 13 with two) is what limits a step there, so each training gets 4 of the 16 cores for its workers;
-  # then 14 evaluations run at a time on the CPU cores.
+  # then the 15 evaluations (4 checkpoints a seed, and the last one's online weights) run at once.
   args=(
     --variants one_obs_ema_const --seeds 0 1 2 --steps 2800 --save-every 280
     --eval-steps 1400 2240 2520 2800 --eval-seed 300000 --device cuda --train-jobs 3 --num-workers 4
-    --threads 1 --eval-jobs 14 "$@"
+    --online-at 2800 --threads 1 --eval-jobs 15 "$@"
   )
 fi
 "$py" learning_curve.py "${args[@]}" --work-dir "$work" --out "$out/kitchen_learning_curve.md" \
