@@ -85,6 +85,7 @@ VARIANTS = {
     "demo": Variant((), "make demo's settings"),
     "demo_ema": Variant(EMA, "make demo's settings, moving average of the weights"),
     "one_obs": Variant(ONE_OBS, "one observation step (no history window to load; what RTC requires)"),
+    "one_obs_ema": Variant((*ONE_OBS, *EMA), "one observation step, moving average of the weights"),
     "fast": Variant(FAST, "one observation step (no history window to load), two actions per token"),
     "fast_ema": Variant((*FAST, *EMA), "fast, moving average of the weights"),
     # The other methods on the same network, one observation step and schedule (AGA is off in the base).
