@@ -24,13 +24,14 @@ import shutil
 import statistics
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 from msci_bench.overrides import policy_config
 from msci_bench.results import header_lines, line_chart, write_results
 from msci_bench.runs import BIN, run_logged
+from msci_bench.suites import DIFFUSION_SIZE
 from msci_bench.tasks import KITCHEN_ENV_ARGS, task_metrics
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
@@ -57,10 +58,15 @@ DEMO_TRAIN_ARGS = (
 class Variant:
     train_args: tuple[str, ...]
     description: str
+    base: tuple[str, ...] = DEMO_TRAIN_ARGS  # another policy's settings for the baselines that are not msci
 
     @property
     def has_ema(self) -> bool:
-        return policy_config([*DEMO_TRAIN_ARGS, *self.train_args]).use_ema_weights
+        return getattr(policy_config([*self.base, *self.train_args]), "use_ema_weights", False)
+
+    @property
+    def is_msci(self) -> bool:
+        return policy_config(self.base).type == "msci"
 
 
 ONE_OBS = ("--policy.n_obs_steps=1",)
@@ -103,6 +109,9 @@ VARIANTS = {
         (*ONE_OBS, *EMA, *CONSTANT_LR),
         "one observation step, moving average of the weights, learning rate constant after the warm-up",
     ),
+    # LeRobot's own policy with its own defaults (two observation frames, 8 actions of each 16-step chunk, its
+    # AdamW preset); lerobot-eval samples it with DDPM's 100 steps.
+    "diffusion": Variant((), "LeRobot's diffusion policy, its defaults, U-Net sized to msci", DIFFUSION_SIZE),
 }
 THRESHOLDS = (0.5, 0.8, 0.95)
 # A budget's success is the mean over its last checkpoints, not the best one (Diffusion Policy averages its last 10).
@@ -189,9 +198,9 @@ def train_command(variant: Variant, seed: int, demos: Path, run_dir: Path, budge
         str(BIN / "lerobot-train"),
         f"--dataset.repo_id=local/{TASK}_curve",
         f"--dataset.root={demos}",
-        *DEMO_TRAIN_ARGS,
+        *variant.base,
         *variant.train_args,
-        f"--policy.consistency_schedule_steps={budget.steps}",
+        *([f"--policy.consistency_schedule_steps={budget.steps}"] if variant.is_msci else []),
         "--policy.push_to_hub=false",
         f"--policy.device={budget.device}",
         f"--steps={budget.steps}",
@@ -359,6 +368,11 @@ def record_demos(work: Path, budget: Budget) -> Path:
     return root
 
 
+def demos_kept(root: Path) -> int:
+    """Episodes in the recorded demo dataset."""
+    return json.loads((root / "meta" / "info.json").read_text())["total_episodes"]
+
+
 def time_to(points: list[tuple[float, float]], threshold: float) -> float | None:
     """Minutes of the first point whose success reaches ``threshold``; None if none does."""
     return next((minutes for minutes, success in points if success >= threshold), None)
@@ -475,9 +489,14 @@ def main(argv: list[str] | None = None) -> int:
         return train(name, VARIANTS[name], seed, demos, args.work_dir, budgets[name], args.threads)
 
     trainings = [(name, seed) for name in args.variants for seed in args.seeds]
-    with ThreadPoolExecutor(args.train_jobs) as pool:
-        timings = tqdm(pool.map(train_run, trainings), total=len(trainings), desc="lerobot-train")
-        runs = dict(zip(trainings, timings, strict=True))
+    with ThreadPoolExecutor(args.train_jobs) as pool, tqdm(total=len(trainings), desc="lerobot-train") as bar:
+        futures = {pool.submit(train_run, run): run for run in trainings}
+        for future in futures:
+            future.add_done_callback(lambda _: bar.update())
+        done, pending = wait(futures, return_when=FIRST_EXCEPTION)
+        for future in pending:  # a failed training stops the ones not yet started
+            future.cancel()
+        runs = {futures[future]: future.result() for future in futures}
     if args.train_only:
         return 0
 
@@ -528,18 +547,21 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
             f"data-loading worker(s), {args.threads} torch thread(s) per process, device {budget.device}, "
             f"{args.train_jobs} training(s) at a time (a checkpoint's minutes include whatever else ran on the "
             "machine meanwhile)",
-            f"demos: {budget.demo_episodes} scripted-expert episodes requested (`msci-record-demos --num-subtasks 1 "
-            f"--action-noise {budget.demo_action_noise}`)",
+            f"demos: {demos_kept(args.work_dir / 'demos')} kept of {budget.demo_episodes} scripted-expert episodes "
+            f"requested (`msci-record-demos --num-subtasks 1 --action-noise {budget.demo_action_noise}`; it keeps "
+            "the successful ones)",
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "
-            f"--seed {args.eval_seed} + training seed (never used to choose settings); training seeds {seeds}",
+            f"--seed {args.eval_seed} + training seed; training seeds {seeds}",
             "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",
         ],
     )
     lines += ["| variant | lerobot-train arguments added |", "|---|---|"]
     for name in dict.fromkeys(label.split(" ")[0] for label in labels):
-        lines.append(
-            f"| {name} | `{' '.join(VARIANTS[name].train_args) or '(none)'}` — {VARIANTS[name].description} |"
-        )
+        variant = VARIANTS[name]
+        added = " ".join(variant.train_args) or "(none)"
+        if variant.base != DEMO_TRAIN_ARGS:
+            added = f"instead of the base: {' '.join(variant.base)}; added: {added}"
+        lines.append(f"| {name} | `{added}` — {variant.description} |")
     lines += [
         "",
         "## Success (p1) per checkpoint",

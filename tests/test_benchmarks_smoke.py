@@ -546,6 +546,20 @@ def test_learning_curve_smoke_trains_resumes_and_scores_average_and_online_weigh
     assert (work / "train" / "fast_ema" / "seed0.train1.log").is_file()
 
 
+def test_learning_curve_smoke_trains_and_scores_lerobots_diffusion_baseline(tmp_path):
+    import learning_curve
+
+    work, out = tmp_path / "work", tmp_path / "curve.md"
+    argv = ["--smoke", "--variants", "diffusion", "--work-dir", str(work), "--out", str(out)]
+    assert learning_curve.main(argv) == 0
+    text = out.read_text()
+    assert "| diffusion | 4 |" in text and "instead of the base: --policy.type=diffusion" in text
+    kept = json.loads((work / "demos" / "meta" / "info.json").read_text())["total_episodes"]
+    assert f"demos: {kept} kept of 2 " in text
+    model = work / "train" / "diffusion" / "seed0" / "checkpoints" / "000004" / "pretrained_model"
+    assert json.loads((model / "config.json").read_text())["type"] == "diffusion"
+
+
 def test_inference_settings_smoke_scores_one_checkpoint_under_each_setting(tmp_path):
     import inference_settings
 
@@ -569,7 +583,28 @@ def test_every_learning_curve_variant_is_a_valid_lerobot_train_command(tmp_path)
     for name, variant in learning_curve.VARIANTS.items():
         cmd = learning_curve.train_command(variant, 0, tmp_path / "demos", tmp_path / name, budget)
         config = train_config(cmd[1:])
-        assert config.policy.type == "msci" and config.steps == 28, name
+        assert config.steps == 28, name
+        if name == "diffusion":
+            assert config.policy.type == "diffusion" and list(config.policy.down_dims) == [48, 96, 192]
+        else:  # the consistency schedule is spread over the run's steps
+            assert config.policy.type == "msci" and config.policy.consistency_schedule_steps == 28, name
+
+
+def test_learning_curve_stops_at_the_first_failed_training(tmp_path, monkeypatch):
+    import learning_curve
+
+    started = []
+
+    def failing_train(name, variant, seed, *args):
+        started.append(seed)
+        raise RuntimeError(f"seed {seed} failed")
+
+    monkeypatch.setattr(learning_curve, "record_demos", lambda work, budget: work / "demos")
+    monkeypatch.setattr(learning_curve, "train", failing_train)
+    argv = ["--variants", "one_obs", "--seeds", "0", "1", "2", "--work-dir", str(tmp_path), "--train-only"]
+    with pytest.raises(RuntimeError, match="seed 0 failed"):
+        learning_curve.main(argv)
+    assert started == [0]
 
 
 def test_learning_curve_drops_partial_checkpoints(tmp_path):
