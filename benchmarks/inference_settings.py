@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 OUT = Path(__file__).parent / "results" / "inference_settings" / "kitchen_one_subtask.md"
 SETTINGS = {
-    "as_trained": ((), "the checkpoint's own settings (make demo's: 4 actions of each chunk)"),
+    "as_trained": ((), "the checkpoint's own settings"),
     "chunk8": (("--policy.n_action_steps=8",), "8 actions of each chunk"),
     "chunk2": (("--policy.n_action_steps=2",), "2 actions of each chunk"),
     "chunk1": (("--policy.n_action_steps=1",), "a new chunk every step, its first action"),
@@ -33,6 +33,7 @@ SETTINGS = {
         ("--policy.n_action_steps=1", "--policy.temporal_ensemble_coeff=0.01"),
         "a new chunk every step, ACT's temporal ensembling (coefficient 0.01)",
     ),
+    "nfe4": (("--policy.num_inference_steps=4",), "4 Euler steps of size 1/4 instead of msci's one step"),
 }
 
 
@@ -109,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
             f"`{' '.join(learning_curve.VARIANTS[args.variant].train_args) or 'make demo settings'}`), step {args.step}, "
             f"training seeds {args.seeds}",
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per checkpoint and setting, "
-            f"lerobot-eval --seed {args.eval_seed} + training seed (never used to choose settings)",
+            f"lerobot-eval --seed {args.eval_seed} + training seed",
         ],
     )
     base = by_setting.get("as_trained")
