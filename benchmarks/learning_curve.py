@@ -493,7 +493,7 @@ def main(argv: list[str] | None = None) -> int:
         futures = {pool.submit(train_run, run): run for run in trainings}
         for future in futures:
             future.add_done_callback(lambda _: bar.update())
-        done, pending = wait(futures, return_when=FIRST_EXCEPTION)
+        _, pending = wait(futures, return_when=FIRST_EXCEPTION)
         for future in pending:  # a failed training stops the ones not yet started
             future.cancel()
         runs = {futures[future]: future.result() for future in futures}
