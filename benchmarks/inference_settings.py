@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
 
     command = "python benchmarks/inference_settings.py " + " ".join(sys.argv[1:] if argv is None else argv)
     lines = header_lines(
-        "Inference settings: one-subtask Kitchen, p1 at 1 NFE, same checkpoints",
+        "Inference settings: one-subtask Kitchen, p1 of the same checkpoints",
         args.smoke,
         command,
         [
@@ -152,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     bar_chart(
         means,
         errors,
-        "p1 at 1 NFE (mean over seeds, ± std)",
+        "p1 (mean over seeds, ± std)",
         "One-subtask Kitchen: inference settings",
         png,
         ylim=(0, 1),
