@@ -37,6 +37,8 @@ from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
+from lerobot_policy_msci.envs.kitchen import ACTION_MODES
+
 RESULTS = Path(__file__).parent / "results"
 TASK = "kitchen_one_subtask"
 # `make demo`'s lerobot-train settings (examples/demo.sh), the base of every variant.
@@ -131,6 +133,7 @@ class Budget:
     episode_length: int = 200
     device: str = "cpu"  # where lerobot-train and lerobot-eval run
     demo_action_noise: float = 0.0  # msci-record-demos --action-noise (DART)
+    action_mode: str = "joint_velocity"  # the demos' and the env's --action-mode
 
 
 SMOKE = Budget(
@@ -305,6 +308,8 @@ def evaluate(
         f"--eval.n_episodes={budget.eval_episodes}",
         f"--eval.batch_size={budget.eval_batch_size}",
         f"--policy.device={budget.device}",
+        # Named only when not the default, so that evaluations cached before the option existed are reused.
+        *([f"--env.action_mode={budget.action_mode}"] if budget.action_mode != "joint_velocity" else []),
         *policy_args,
         f"--seed={eval_seed}",
         f"--output_dir={out_dir}",
@@ -333,8 +338,17 @@ def record_demos(work: Path, budget: Budget) -> Path:
     recording has finished, with its settings beside it; a work dir whose demos were recorded with other
     settings is refused (demos from before the settings were kept are reused as they are)."""
     root, settings_file = work / "demos", work / "demos.json"
-    settings = {"episodes": budget.demo_episodes, "action_noise": budget.demo_action_noise}
-    if settings_file.is_file() and json.loads(settings_file.read_text()) != settings:
+    settings = {
+        "episodes": budget.demo_episodes,
+        "action_noise": budget.demo_action_noise,
+        "action_mode": budget.action_mode,
+    }
+    # Demos recorded before the action mode was an option are velocity demos.
+    recorded = settings_file.is_file() and {
+        "action_mode": "joint_velocity",
+        **json.loads(settings_file.read_text()),
+    }
+    if recorded and recorded != settings:
         raise SystemExit(
             f"{root} holds demos recorded with {settings_file.read_text()}, not {settings}; use another "
             "--work-dir or delete it"
@@ -354,6 +368,8 @@ def record_demos(work: Path, budget: Budget) -> Path:
                 str(budget.demo_episodes),
                 "--action-noise",
                 str(budget.demo_action_noise),
+                "--action-mode",
+                budget.action_mode,
                 "--root",
                 str(partial),
                 "--repo-id",
@@ -407,6 +423,13 @@ def main(argv: list[str] | None = None) -> int:
         help="Gaussian noise on the actions the expert executes while recording, the recorded actions "
         "staying its own (DART; msci-record-demos --action-noise)",
     )
+    parser.add_argument(
+        "--action-mode",
+        choices=ACTION_MODES,
+        default="joint_velocity",
+        help="what the demos record and the policy commands: the env's velocity actions or the servos' joint "
+        "targets (msci-record-demos --action-mode, lerobot-eval --env.action_mode)",
+    )
     parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument(
         "--eval-seed", type=int, default=200_000, help="evaluation seed base; + the training seed"
@@ -458,7 +481,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"--{option.replace('_', '-')}: give one value, or one per variant ({len(args.variants)})"
             )
     budget = (
-        SMOKE
+        replace(SMOKE, action_mode=args.action_mode)
         if args.smoke
         else Budget(
             args.steps[0],
@@ -470,6 +493,7 @@ def main(argv: list[str] | None = None) -> int:
             args.num_workers,
             device=args.device,
             demo_action_noise=args.demo_action_noise,
+            action_mode=args.action_mode,
         )
     )
     budgets = {
@@ -548,7 +572,8 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
             f"{args.train_jobs} training(s) at a time (a checkpoint's minutes include whatever else ran on the "
             "machine meanwhile)",
             f"demos: {demos_kept(args.work_dir / 'demos')} kept of {budget.demo_episodes} scripted-expert episodes "
-            f"requested (`msci-record-demos --num-subtasks 1 --action-noise {budget.demo_action_noise}`; it keeps "
+            f"requested (`msci-record-demos --num-subtasks 1 --action-noise {budget.demo_action_noise} "
+            f"--action-mode {budget.action_mode}`; it keeps "
             "the successful ones)",
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "
             f"--seed {args.eval_seed} + training seed; training seeds {seeds}",

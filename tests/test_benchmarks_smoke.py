@@ -560,6 +560,22 @@ def test_learning_curve_smoke_trains_and_scores_lerobots_diffusion_baseline(tmp_
     assert json.loads((model / "config.json").read_text())["type"] == "diffusion"
 
 
+def test_learning_curve_smoke_in_joint_position_mode_records_trains_and_evaluates_joint_targets(tmp_path):
+    import learning_curve
+
+    work, out = tmp_path / "work", tmp_path / "curve.md"
+    argv = ["--smoke", "--variants", "one_obs", "--action-mode", "joint_position", "--work-dir", str(work)]
+    assert learning_curve.main([*argv, "--out", str(out)]) == 0
+    info = json.loads((work / "demos" / "meta" / "info.json").read_text())
+    assert info["features"]["action"]["names"][0] == "joint_position_0"
+    assert json.loads((work / "demos.json").read_text())["action_mode"] == "joint_position"
+    result = json.loads((work / "eval" / "one_obs" / "seed0" / "000004" / "eval_result.json").read_text())
+    assert "--env.action_mode=joint_position" in result["command"]
+    assert "--action-mode joint_position" in out.read_text()
+    with pytest.raises(SystemExit, match="holds demos recorded with"):
+        learning_curve.main(["--smoke", "--variants", "one_obs", "--work-dir", str(work), "--out", str(out)])
+
+
 def test_inference_settings_smoke_scores_one_checkpoint_under_each_setting(tmp_path):
     import inference_settings
 

@@ -14,7 +14,7 @@ from msci_bench.tiny_policy import SMALL_NETWORK_ARGS
 from lerobot_policy_msci.envs import KITCHEN_GYM_ID
 from lerobot_policy_msci.envs.configs import MsciKitchenEnvConfig
 from lerobot_policy_msci.envs.kitchen import MsciKitchenEnv, kitchen_metrics, kitchen_metrics_from_eval_info
-from lerobot_policy_msci.envs.record_demos import KITCHEN_FEATURES, record_kitchen
+from lerobot_policy_msci.envs.record_demos import kitchen_features, record_kitchen
 
 
 @pytest.fixture(scope="module")
@@ -52,13 +52,12 @@ def test_render_returns_a_frame(env):
 
 
 def test_env_config_matches_the_dataset_features():
+    features = kitchen_features()
     cfg = EnvConfig.get_choice_class("msci_kitchen")()
     assert isinstance(cfg, MsciKitchenEnvConfig) and cfg.gym_id == KITCHEN_GYM_ID
-    assert cfg.features["agent_pos"].shape == KITCHEN_FEATURES["observation.state"]["shape"]
-    assert (
-        cfg.features["environment_state"].shape == KITCHEN_FEATURES["observation.environment_state"]["shape"]
-    )
-    assert cfg.features["action"].shape == KITCHEN_FEATURES["action"]["shape"]
+    assert cfg.features["agent_pos"].shape == features["observation.state"]["shape"]
+    assert cfg.features["environment_state"].shape == features["observation.environment_state"]["shape"]
+    assert cfg.features["action"].shape == features["action"]["shape"]
     assert cfg.features_map == {
         "action": "action",
         "agent_pos": "observation.state",
@@ -70,6 +69,35 @@ def test_env_config_matches_the_dataset_features():
     for bad in (0, 5):
         with pytest.raises(ValueError, match=f"num_subtasks must be in 1..4; got {bad}"):
             MsciKitchenEnvConfig(num_subtasks=bad)
+    assert cfg.gym_kwargs["action_mode"] == "joint_velocity"
+    assert MsciKitchenEnvConfig(action_mode="joint_position").gym_kwargs["action_mode"] == "joint_position"
+    with pytest.raises(ValueError, match="action_mode must be one of .*; got 'torque'"):
+        MsciKitchenEnvConfig(action_mode="torque")
+    with pytest.raises(ValueError, match="action_mode must be one of .*, got 'torque'"):
+        kitchen_features("torque")
+    assert kitchen_features("joint_position")["action"]["names"][0] == "joint_position_0"
+
+
+def test_joint_position_mode_replays_the_expert_exactly():
+    """The expert's joint targets, sent in joint_position mode, drive the env exactly as its velocity actions
+    do in joint_velocity mode: the same states, step by step, and the same success."""
+    from lerobot_policy_msci.envs.record_demos import run_kitchen_expert
+
+    episodes = {}
+    for mode in ("joint_velocity", "joint_position"):
+        env = gym.make(KITCHEN_GYM_ID, max_episode_steps=200, num_subtasks=1, action_mode=mode)
+        episodes[mode] = run_kitchen_expert(env, seed=3, rng=np.random.default_rng(3))
+        if mode == "joint_position":
+            low, high = env.action_space.low, env.action_space.high
+        env.close()
+    (velocity, velocity_info), (position, position_info) = episodes.values()
+    assert velocity_info["is_success"] and position_info["is_success"]
+    assert len(velocity) == len(position)
+    states = [np.stack([f["observation.state"] for f in frames]) for frames in (velocity, position)]
+    np.testing.assert_allclose(states[0], states[1], atol=1e-5)
+    targets = np.stack([f["action"] for f in position])
+    assert (targets >= low - 1e-6).all() and (targets <= high + 1e-6).all()
+    assert np.abs(targets[:, :7]).max() > 1.0  # joint angles, not velocity actions in [-1, 1]
 
 
 def test_one_subtask_episode_succeeds_and_ends_at_its_first_subtask():

@@ -9,7 +9,7 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from . import KITCHEN_GYM_ID, TACTILE_PLACE_GYM_ID
-from .kitchen import SUBTASKS
+from .kitchen import ACTION_MODES, SUBTASKS
 
 
 @EnvConfig.register_subclass("msci_kitchen")
@@ -27,6 +27,9 @@ class MsciKitchenEnvConfig(EnvConfig):
         num_subtasks: Subtasks (any of the four) after which an episode succeeds and ends; 4 is Diffusion
             Policy's benchmark, fewer make a shorter task (its demos must be recorded with the same count).
         render_width, render_height: Size of the frames ``render()`` returns (lerobot-eval's videos).
+        action_mode: ``joint_velocity`` (the env's own actions, Diffusion Policy's) or ``joint_position``
+            (the servos' joint targets, as a position-controlled arm); the policy must have been trained on
+            demos recorded with the same mode (``msci-record-demos --action-mode``).
     """
 
     task: str | None = "Kitchen-v0"
@@ -36,6 +39,7 @@ class MsciKitchenEnvConfig(EnvConfig):
     num_subtasks: int = len(SUBTASKS)
     render_width: int = 224
     render_height: int = 224
+    action_mode: str = "joint_velocity"
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(9,)),
@@ -60,6 +64,10 @@ class MsciKitchenEnvConfig(EnvConfig):
             raise ValueError(
                 f"MsciKitchenEnvConfig.num_subtasks must be in 1..{len(SUBTASKS)}; got {self.num_subtasks}"
             )
+        if self.action_mode not in ACTION_MODES:
+            raise ValueError(
+                f"MsciKitchenEnvConfig.action_mode must be one of {ACTION_MODES}; got {self.action_mode!r}"
+            )
 
     @property
     def package_name(self) -> str:
@@ -75,6 +83,7 @@ class MsciKitchenEnvConfig(EnvConfig):
             "max_episode_steps": self.episode_length,
             "start_noise_rad": self.start_noise_rad,
             "num_subtasks": self.num_subtasks,
+            "action_mode": self.action_mode,
             "render_width": self.render_width,
             "render_height": self.render_height,
         }

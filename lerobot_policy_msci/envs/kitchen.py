@@ -12,6 +12,13 @@ Observations (LeRobot names after `preprocess_observation`):
 These are the robot and object positions of the env's 59-dimensional observation (its velocities are
 left out, as in Diffusion Policy's low-dimensional Kitchen setup).
 
+Actions (``action_mode``):
+- ``joint_velocity`` (the env's own, Diffusion Policy's): 9 values in [-1, 1]; the env's position servos
+  then aim at ``q_obs + 2 * a * dt``, ``q_obs`` being the last observed (noisy) robot joints.
+- ``joint_position``: the 9 servo targets themselves, as a position-controlled real arm is commanded. The
+  env turns them into the velocity action that aims there, clipped to [-1, 1]: the same servos, speed limit
+  and physics.
+
 The reward of a step is the number of subtasks completed at that step, so an episode's return is its
 number of completed subtasks; ``info["is_success"]`` is True once ``num_subtasks`` (all four by
 default) are done. Diffusion Policy's metric p1..p4 (the fraction of episodes that complete at least
@@ -30,6 +37,20 @@ SUBTASKS = ("microwave", "kettle", "light switch", "slide cabinet")
 TASK_DESCRIPTION = "open the microwave, move the kettle, turn on the light and open the slide cabinet"
 ROBOT_QPOS = slice(0, 9)
 OBJECT_QPOS = slice(18, 39)
+ACTION_MODES = ("joint_velocity", "joint_position")
+
+
+def check_action_mode(action_mode: str) -> str:
+    """``action_mode`` if it is one of ``ACTION_MODES``, else a ValueError."""
+    if action_mode not in ACTION_MODES:
+        raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+    return action_mode
+
+
+def velocity_action(joint_target: np.ndarray, observed_joints: np.ndarray, dt: float) -> np.ndarray:
+    """The env's velocity action whose servo target ``observed_joints + 2 * a * dt`` is ``joint_target``,
+    clipped to the action range [-1, 1]."""
+    return np.clip((joint_target - observed_joints) / (2.0 * dt), -1.0, 1.0)
 
 
 def check_num_subtasks(num_subtasks: int) -> int:
@@ -52,6 +73,7 @@ class MsciKitchenEnv(gym.Env):
         render_height: int = 224,
         render_mode: str = "rgb_array",
         num_subtasks: int = len(SUBTASKS),
+        action_mode: str = "joint_velocity",
     ):
         """The episode length is the TimeLimit that ``gym.make("msci/Kitchen-v0", max_episode_steps=...)``
         puts around this env (450 by default)."""
@@ -61,6 +83,7 @@ class MsciKitchenEnv(gym.Env):
         if start_noise_rad < 0:
             raise ValueError(f"start_noise_rad must be >= 0, got {start_noise_rad}")
         self.num_subtasks = check_num_subtasks(num_subtasks)
+        self.action_mode = check_action_mode(action_mode)
         self.render_mode = render_mode
         self.start_noise_rad = start_noise_rad
         # The bare env, without its own TimeLimit: the one of this env's registration applies.
@@ -89,7 +112,11 @@ class MsciKitchenEnv(gym.Env):
                 ),
             }
         )
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (9,), np.float32)
+        if self.action_mode == "joint_position":
+            joint_range = model.jnt_range[ROBOT_QPOS].astype(np.float32)
+            self.action_space = gym.spaces.Box(joint_range[:, 0], joint_range[:, 1], dtype=np.float32)
+        else:
+            self.action_space = gym.spaces.Box(-1.0, 1.0, (9,), np.float32)
         self.completed: list[str] = []
 
     @staticmethod
@@ -124,7 +151,11 @@ class MsciKitchenEnv(gym.Env):
         return self.kitchen._get_obs(self.kitchen.robot_env._get_obs())
 
     def step(self, action: np.ndarray):
-        obs, _, terminated, truncated, info = self.kitchen.step(np.asarray(action, dtype=np.float64))
+        action = np.asarray(action, dtype=np.float64)
+        if self.action_mode == "joint_position":
+            robot = self.kitchen.robot_env
+            action = velocity_action(action, robot._last_robot_qpos, robot.dt)
+        obs, _, terminated, truncated, info = self.kitchen.step(action)
         new = [task for task in info["step_task_completions"] if task not in self.completed]
         self.completed.extend(new)
         success = len(self.completed) >= self.num_subtasks

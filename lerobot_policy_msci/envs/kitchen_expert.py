@@ -21,7 +21,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from .kitchen import SUBTASKS
+from .kitchen import SUBTASKS, velocity_action
 
 N_ARM = 7
 GRIP_OPEN, GRIP_CLOSED = 0.04, 0.0
@@ -281,6 +281,12 @@ class KitchenIKExpert:
         return q
 
     def act(self, kitchen) -> np.ndarray:
+        """The next velocity action (the env's ``joint_velocity`` mode)."""
+        target = self.joint_target(kitchen)
+        return velocity_action(target, kitchen.robot_env._last_robot_qpos, self.dt)
+
+    def joint_target(self, kitchen) -> np.ndarray:
+        """The next 9 joint servo targets (the env's ``joint_position`` mode): ``q_des`` and the gripper."""
         u = kitchen
         if self._env_id != id(u) or u.data.time < self._last_time:
             self.reset(kitchen)  # new env or env was reset
@@ -328,6 +334,4 @@ class KitchenIKExpert:
             if at_goal or self.phase_t >= tmo:
                 self._next_phase()
 
-        q_obs = u.robot_env._last_robot_qpos  # what the env uses as target base
-        target = np.concatenate([self.q_des, [self.grip, self.grip]])
-        return np.clip((target - q_obs) / (2.0 * self.dt), -1.0, 1.0)
+        return np.concatenate([self.q_des, [self.grip, self.grip]])

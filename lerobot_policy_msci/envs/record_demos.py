@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .kitchen import SUBTASKS, TASK_DESCRIPTION
+from .kitchen import ACTION_MODES, SUBTASKS, TASK_DESCRIPTION, check_action_mode
 
 
 @dataclass
@@ -41,25 +41,31 @@ class RecordingSummary:
         )
 
 
-KITCHEN_FEATURES = {
+KITCHEN_OBSERVATION_FEATURES = {
     "observation.state": {"dtype": "float32", "shape": (9,), "names": [f"robot_joint_{i}" for i in range(9)]},
     "observation.environment_state": {
         "dtype": "float32",
         "shape": (21,),
         "names": [f"object_joint_{i}" for i in range(21)],
     },
-    "action": {"dtype": "float32", "shape": (9,), "names": [f"joint_velocity_{i}" for i in range(9)]},
 }
 
 
-def create_kitchen_dataset(repo_id: str, root: Path | str | None):
+def kitchen_features(action_mode: str = "joint_velocity") -> dict:
+    """The dataset features of Franka Kitchen demos whose actions are in ``action_mode``."""
+    check_action_mode(action_mode)
+    action = {"dtype": "float32", "shape": (9,), "names": [f"{action_mode}_{i}" for i in range(9)]}
+    return {**KITCHEN_OBSERVATION_FEATURES, "action": action}
+
+
+def create_kitchen_dataset(repo_id: str, root: Path | str | None, action_mode: str = "joint_velocity"):
     """An empty LeRobotDataset of Franka Kitchen's features (12 fps, state only)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     return LeRobotDataset.create(
         repo_id=repo_id,
         fps=12,
-        features=KITCHEN_FEATURES,
+        features=kitchen_features(action_mode),
         root=root,
         robot_type="franka_kitchen",
         use_videos=False,
@@ -72,8 +78,9 @@ def run_kitchen_expert(
     """One expert episode with a subtask order drawn from ``rng`` (as many subtasks as the env's
     ``num_subtasks``); returns its frames and the final info (``is_success``, ``completed``) with the
     ``order`` added. With ``action_noise`` > 0 the env executes the expert's action plus Gaussian noise of
-    that standard deviation while the frame keeps the expert's own action (DART, Laskey et al. 2017): the
-    demos then show the expert correcting from states off its own path."""
+    that standard deviation (in the env's action units: rad for ``joint_position``) while the frame keeps
+    the expert's own action (DART, Laskey et al. 2017): the demos then show the expert correcting from states
+    off its own path. The actions are in the env's ``action_mode``."""
     from .kitchen_expert import KitchenIKExpert
 
     obs, _ = env.reset(seed=seed)
@@ -84,7 +91,9 @@ def run_kitchen_expert(
     low, high = env.action_space.low, env.action_space.high
     frames = []
     while True:
-        action = expert.act(env.unwrapped.kitchen).astype(np.float32)
+        kitchen = env.unwrapped.kitchen
+        command = expert.joint_target if env.unwrapped.action_mode == "joint_position" else expert.act
+        action = command(kitchen).astype(np.float32)
         frames.append(
             {
                 "observation.state": obs["agent_pos"].copy(),
@@ -109,6 +118,7 @@ def record_kitchen(
     start_noise_rad: float = 0.03,
     num_subtasks: int = len(SUBTASKS),
     action_noise: float = 0.0,
+    action_mode: str = "joint_velocity",
 ) -> RecordingSummary:
     if action_noise < 0:
         raise ValueError(f"action_noise must be >= 0, got {action_noise}")
@@ -121,8 +131,9 @@ def record_kitchen(
         max_episode_steps=episode_length,
         start_noise_rad=start_noise_rad,
         num_subtasks=num_subtasks,
+        action_mode=action_mode,
     )
-    dataset = create_kitchen_dataset(repo_id, root)
+    dataset = create_kitchen_dataset(repo_id, root, action_mode)
     run_expert = functools.partial(run_kitchen_expert, action_noise=action_noise)
     return _record_successes(env, dataset, run_expert, episodes, seed, TASK_DESCRIPTION, "kitchen expert")
 
@@ -335,6 +346,12 @@ def main(argv: list[str] | None = None) -> int:
         "the recorded actions staying the expert's (DART); 0 records the expert as it is",
     )
     parser.add_argument(
+        "--action-mode",
+        choices=ACTION_MODES,
+        default="joint_velocity",
+        help="kitchen only: the actions recorded and executed (evaluate with the same --env.action_mode)",
+    )
+    parser.add_argument(
         "--num-subtasks",
         type=int,
         default=len(SUBTASKS),
@@ -367,6 +384,7 @@ def main(argv: list[str] | None = None) -> int:
             args.start_noise_rad,
             args.num_subtasks,
             args.action_noise,
+            args.action_mode,
         )
     elif args.task == "pusht":
         summary = record_pusht(
