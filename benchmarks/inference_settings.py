@@ -16,6 +16,7 @@ import argparse
 import statistics
 import sys
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 import learning_curve
@@ -73,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         budget = learning_curve.Budget(
             args.step, args.step, 64, 80, args.eval_episodes, min(10, args.eval_episodes), 1
         )
+    budget = replace(budget, action_mode=learning_curve.demos_action_mode(args.work_dir))
 
     jobs = []
     for seed in args.seeds:
@@ -110,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
             f"`{' '.join(learning_curve.VARIANTS[args.variant].train_args) or 'make demo settings'}`), step {args.step}, "
             f"training seeds {args.seeds}",
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per checkpoint and setting, "
-            f"lerobot-eval --seed {args.eval_seed} + training seed",
+            f"lerobot-eval --seed {args.eval_seed} + training seed, actions {budget.action_mode} (the demos' mode)",
         ],
     )
     base = by_setting.get("as_trained")

@@ -384,6 +384,13 @@ def record_demos(work: Path, budget: Budget) -> Path:
     return root
 
 
+def demos_action_mode(work: Path) -> str:
+    """The action mode the work dir's demos were recorded in (velocity for demos from before the option)."""
+    settings_file = work / "demos.json"
+    settings = json.loads(settings_file.read_text()) if settings_file.is_file() else {}
+    return settings.get("action_mode", "joint_velocity")
+
+
 def demos_kept(root: Path) -> int:
     """Episodes in the recorded demo dataset."""
     return json.loads((root / "meta" / "info.json").read_text())["total_episodes"]

@@ -279,6 +279,11 @@ def main(argv: list[str] | None = None) -> int:
         args.step, args.episodes, args.batch_size = learning_curve.SMOKE.steps, 2, 2
         episode_length = learning_curve.SMOKE.episode_length
 
+    action_mode = learning_curve.demos_action_mode(args.work_dir)
+    if action_mode != "joint_velocity":
+        raise SystemExit(
+            f"{args.work_dir} holds {action_mode} demos; this benchmark runs velocity-action policies only"
+        )
     results: dict[str, dict[int, Episodes]] = {
         name: {d: Episodes() for d in args.delays} for name in args.engines
     }
