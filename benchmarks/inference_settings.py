@@ -108,8 +108,8 @@ def main(argv: list[str] | None = None) -> int:
         args.smoke,
         command,
         [
-            f"checkpoints: `{args.variant}` of benchmarks/learning_curve.py ("
-            f"`{' '.join(learning_curve.VARIANTS[args.variant].train_args) or 'make demo settings'}`), step {args.step}, "
+            f"checkpoints: `{args.variant}` of benchmarks/learning_curve.py (lerobot-train arguments against make "
+            f"demo's: `{learning_curve.VARIANTS[args.variant].arguments}`), step {args.step}, "
             f"training seeds {args.seeds}",
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per checkpoint and setting, "
             f"lerobot-eval --seed {args.eval_seed} + training seed, actions {budget.action_mode} (the demos' mode)",

@@ -70,6 +70,15 @@ class Variant:
     def is_msci(self) -> bool:
         return policy_config(self.base).type == "msci"
 
+    @property
+    def arguments(self) -> str:
+        """The variant's lerobot-train arguments as the results files show them: those added to make demo's,
+        or the other policy's base and those added to it."""
+        added = " ".join(self.train_args) or "(none)"
+        if self.base != DEMO_TRAIN_ARGS:
+            return f"instead of the base: {' '.join(self.base)}; added: {added}"
+        return added
+
 
 ONE_OBS = ("--policy.n_obs_steps=1",)
 FAST = (*ONE_OBS, "--policy.actions_per_token=2")
@@ -590,10 +599,7 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
     lines += ["| variant | lerobot-train arguments added |", "|---|---|"]
     for name in dict.fromkeys(label.split(" ")[0] for label in labels):
         variant = VARIANTS[name]
-        added = " ".join(variant.train_args) or "(none)"
-        if variant.base != DEMO_TRAIN_ARGS:
-            added = f"instead of the base: {' '.join(variant.base)}; added: {added}"
-        lines.append(f"| {name} | `{added}` — {variant.description} |")
+        lines.append(f"| {name} | `{variant.arguments}` — {variant.description} |")
     lines += [
         "",
         "## Success (p1) per checkpoint",
