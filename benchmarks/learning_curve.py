@@ -352,12 +352,8 @@ def record_demos(work: Path, budget: Budget) -> Path:
         "action_noise": budget.demo_action_noise,
         "action_mode": budget.action_mode,
     }
-    # Demos recorded before the action mode was an option are velocity demos.
-    recorded = settings_file.is_file() and {
-        "action_mode": "joint_velocity",
-        **json.loads(settings_file.read_text()),
-    }
-    if recorded and recorded != settings:
+    recorded = recorded_demo_settings(work)
+    if recorded is not None and recorded != settings:
         raise SystemExit(
             f"{root} holds demos recorded with {settings_file.read_text()}, not {settings}; use another "
             "--work-dir or delete it"
@@ -393,11 +389,18 @@ def record_demos(work: Path, budget: Budget) -> Path:
     return root
 
 
-def demos_action_mode(work: Path) -> str:
-    """The action mode the work dir's demos were recorded in (velocity for demos from before the option)."""
+def recorded_demo_settings(work: Path) -> dict | None:
+    """The settings the work dir's demos were recorded with (None before any were), the action mode filled in
+    as velocity for demos recorded before it was an option."""
     settings_file = work / "demos.json"
-    settings = json.loads(settings_file.read_text()) if settings_file.is_file() else {}
-    return settings.get("action_mode", "joint_velocity")
+    if not settings_file.is_file():
+        return None
+    return {"action_mode": "joint_velocity", **json.loads(settings_file.read_text())}
+
+
+def demos_action_mode(work: Path) -> str:
+    """The action mode the work dir's demos were recorded in (velocity if none were recorded yet)."""
+    return (recorded_demo_settings(work) or {}).get("action_mode", "joint_velocity")
 
 
 def demos_kept(root: Path) -> int:
