@@ -37,7 +37,7 @@ from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
-from lerobot_policy_msci.envs.kitchen import ACTION_MODES
+from lerobot_policy_msci.envs.kitchen import ACTION_MODES, SUBTASKS
 
 RESULTS = Path(__file__).parent / "results"
 TASK = "kitchen_one_subtask"
@@ -143,6 +143,7 @@ class Budget:
     device: str = "cpu"  # where lerobot-train and lerobot-eval run
     demo_action_noise: float = 0.0  # msci-record-demos --action-noise (DART)
     action_mode: str = "joint_velocity"  # the demos' and the env's --action-mode
+    demo_subtask: str | None = None  # msci-record-demos --subtasks (None: a random subtask per demo)
 
 
 SMOKE = Budget(
@@ -351,6 +352,7 @@ def record_demos(work: Path, budget: Budget) -> Path:
         "episodes": budget.demo_episodes,
         "action_noise": budget.demo_action_noise,
         "action_mode": budget.action_mode,
+        "subtasks": [budget.demo_subtask] if budget.demo_subtask else [],
     }
     recorded = recorded_demo_settings(work)
     if recorded is not None and recorded != settings:
@@ -375,6 +377,7 @@ def record_demos(work: Path, budget: Budget) -> Path:
                 str(budget.demo_action_noise),
                 "--action-mode",
                 budget.action_mode,
+                *(["--subtasks", budget.demo_subtask] if budget.demo_subtask else []),
                 "--root",
                 str(partial),
                 "--repo-id",
@@ -390,12 +393,12 @@ def record_demos(work: Path, budget: Budget) -> Path:
 
 
 def recorded_demo_settings(work: Path) -> dict | None:
-    """The settings the work dir's demos were recorded with (None before any were), the action mode filled in
-    as velocity for demos recorded before it was an option."""
+    """The settings the work dir's demos were recorded with (None before any were), with the defaults filled in
+    for settings that were not options yet when they were recorded (velocity actions, random subtasks)."""
     settings_file = work / "demos.json"
     if not settings_file.is_file():
         return None
-    return {"action_mode": "joint_velocity", **json.loads(settings_file.read_text())}
+    return {"action_mode": "joint_velocity", "subtasks": [], **json.loads(settings_file.read_text())}
 
 
 def demos_action_mode(work: Path) -> str:
@@ -449,6 +452,12 @@ def main(argv: list[str] | None = None) -> int:
         help="what the demos record and the policy commands: the env's velocity actions or the servos' joint "
         "targets (msci-record-demos --action-mode, lerobot-eval --env.action_mode)",
     )
+    parser.add_argument(
+        "--demo-subtask",
+        choices=SUBTASKS,
+        default=None,
+        help="the subtask every demo does (msci-record-demos --subtasks); default: a random one per demo",
+    )
     parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument(
         "--eval-seed", type=int, default=200_000, help="evaluation seed base; + the training seed"
@@ -500,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"--{option.replace('_', '-')}: give one value, or one per variant ({len(args.variants)})"
             )
     budget = (
-        replace(SMOKE, action_mode=args.action_mode)
+        replace(SMOKE, action_mode=args.action_mode, demo_subtask=args.demo_subtask)
         if args.smoke
         else Budget(
             args.steps[0],
@@ -513,6 +522,7 @@ def main(argv: list[str] | None = None) -> int:
             device=args.device,
             demo_action_noise=args.demo_action_noise,
             action_mode=args.action_mode,
+            demo_subtask=args.demo_subtask,
         )
     )
     budgets = {
@@ -592,8 +602,11 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
             "machine meanwhile)",
             f"demos: {demos_kept(args.work_dir / 'demos')} kept of {budget.demo_episodes} scripted-expert episodes "
             f"requested (`msci-record-demos --num-subtasks 1 --action-noise {budget.demo_action_noise} "
-            f"--action-mode {budget.action_mode}`; it keeps "
-            "the successful ones)",
+            f"--action-mode {budget.action_mode}"
+            + (f" --subtasks '{budget.demo_subtask}'" if budget.demo_subtask else "")
+            + "`; it keeps the successful ones; every demo does "
+            + (f"the {budget.demo_subtask}" if budget.demo_subtask else "a random one of the four subtasks")
+            + ")",
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "
             f"--seed {args.eval_seed} + training seed; training seeds {seeds}",
             "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",

@@ -560,18 +560,25 @@ def test_learning_curve_smoke_trains_and_scores_lerobots_diffusion_baseline(tmp_
     assert json.loads((model / "config.json").read_text())["type"] == "diffusion"
 
 
-def test_learning_curve_smoke_in_joint_position_mode_records_trains_and_evaluates_joint_targets(tmp_path):
+def test_learning_curve_smoke_with_joint_targets_and_one_demo_subtask_records_trains_and_evaluates(tmp_path):
     import learning_curve
 
     work, out = tmp_path / "work", tmp_path / "curve.md"
     argv = ["--smoke", "--variants", "one_obs", "--action-mode", "joint_position", "--work-dir", str(work)]
+    argv += ["--demo-subtask", "light switch"]
     assert learning_curve.main([*argv, "--out", str(out)]) == 0
     info = json.loads((work / "demos" / "meta" / "info.json").read_text())
     assert info["features"]["action"]["names"][0] == "joint_position_0"
-    assert json.loads((work / "demos.json").read_text())["action_mode"] == "joint_position"
+    settings = json.loads((work / "demos.json").read_text())
+    assert settings["action_mode"] == "joint_position" and settings["subtasks"] == ["light switch"]
+    record_log = (work / "record.log").read_text()  # the recorder counts the kept demos per subtask
+    assert "; light switch: " in record_log and "slide cabinet: " not in record_log
     result = json.loads((work / "eval" / "one_obs" / "seed0" / "000004" / "eval_result.json").read_text())
     assert "--env.action_mode=joint_position" in result["command"]
-    assert "--action-mode joint_position" in out.read_text()
+    text = out.read_text()
+    assert (
+        "--action-mode joint_position --subtasks 'light switch'" in text and "does the light switch" in text
+    )
     with pytest.raises(SystemExit, match="holds demos recorded with"):
         learning_curve.main(["--smoke", "--variants", "one_obs", "--work-dir", str(work), "--out", str(out)])
 

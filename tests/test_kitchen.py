@@ -115,6 +115,24 @@ def test_one_subtask_episode_succeeds_and_ends_at_its_first_subtask():
         MsciKitchenEnv(num_subtasks=0)
 
 
+def test_a_fixed_subtask_order_makes_the_expert_do_that_subtask_and_bad_orders_are_refused():
+    """msci-record-demos --subtasks: every demo does the subtask it names, whatever the episode's rng."""
+    from lerobot_policy_msci.envs.kitchen import check_subtask_order
+    from lerobot_policy_msci.envs.record_demos import record_kitchen, run_kitchen_expert
+
+    short = gym.make(KITCHEN_GYM_ID, max_episode_steps=200, num_subtasks=1)
+    for seed, subtasks in ((0, ["light switch", "kettle"]), (1, ["microwave"])):
+        _, info = run_kitchen_expert(short, seed=seed, rng=np.random.default_rng(seed), subtasks=subtasks)
+        assert info["order"] == subtasks[:1] and info["completed"] == subtasks[:1], info
+    short.close()
+    with pytest.raises(ValueError, match=r"subtasks must be names from .*, got \['oven'\]"):
+        check_subtask_order(["kettle", "oven"], 1)
+    with pytest.raises(ValueError, match="subtasks must not repeat"):
+        check_subtask_order(["kettle", "kettle"], 1)
+    with pytest.raises(ValueError, match="at least num_subtasks=2 subtasks, got 1"):
+        record_kitchen(Path("/nonexistent"), "local/x", episodes=1, num_subtasks=2, subtasks=["kettle"])
+
+
 def test_action_noise_perturbs_what_the_env_executes_and_records_the_experts_own_actions():
     """DART demos: the env runs the expert's action plus noise, the frame keeps the expert's action (the
     one it chose in the state it was in), and the expert corrects its way to the subtask regardless."""

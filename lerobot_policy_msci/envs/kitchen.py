@@ -53,6 +53,22 @@ def velocity_action(joint_target: np.ndarray, observed_joints: np.ndarray, dt: f
     return np.clip((joint_target - observed_joints) / (2.0 * dt), -1.0, 1.0)
 
 
+def check_subtask_order(subtasks: Sequence[str], num_subtasks: int) -> list[str]:
+    """``subtasks`` as a list if they are distinct names from ``SUBTASKS``, at least ``num_subtasks`` of them
+    (an order for an expert to follow), else a ValueError."""
+    unknown = [task for task in subtasks if task not in SUBTASKS]
+    if unknown:
+        raise ValueError(f"subtasks must be names from {SUBTASKS}, got {unknown}")
+    if len(set(subtasks)) != len(subtasks):
+        raise ValueError(f"subtasks must not repeat, got {list(subtasks)}")
+    if len(subtasks) < num_subtasks:
+        raise ValueError(
+            f"subtasks must name at least num_subtasks={num_subtasks} subtasks, got {len(subtasks)}: "
+            f"{list(subtasks)}"
+        )
+    return list(subtasks)
+
+
 def check_num_subtasks(num_subtasks: int) -> int:
     """``num_subtasks`` if it is a valid count of subtasks per episode (1..4), else a ValueError."""
     if not 1 <= num_subtasks <= len(SUBTASKS):

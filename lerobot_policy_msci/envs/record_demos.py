@@ -14,13 +14,15 @@ from __future__ import annotations
 import argparse
 import functools
 import time
-from dataclasses import dataclass
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from .kitchen import ACTION_MODES, SUBTASKS, TASK_DESCRIPTION, check_action_mode
+from .kitchen import ACTION_MODES, SUBTASKS, TASK_DESCRIPTION, check_action_mode, check_subtask_order
 
 
 @dataclass
@@ -29,6 +31,8 @@ class RecordingSummary:
     kept: int
     frames: int
     seconds: float
+    # Kitchen: how many kept demos completed each subtask (what a one-subtask policy sees of each mode).
+    kept_per_subtask: dict[str, int] = field(default_factory=dict)
 
     @property
     def expert_success_rate(self) -> float:
@@ -38,6 +42,7 @@ class RecordingSummary:
         return (
             f"expert success {self.kept}/{self.attempted} = {self.expert_success_rate:.0%}; kept {self.kept} "
             f"episodes, {self.frames} frames; {self.seconds:.0f} s"
+            + "".join(f"; {task}: {n}" for task, n in self.kept_per_subtask.items())
         )
 
 
@@ -73,18 +78,26 @@ def create_kitchen_dataset(repo_id: str, root: Path | str | None, action_mode: s
 
 
 def run_kitchen_expert(
-    env, seed: int, rng: np.random.Generator, action_noise: float = 0.0
+    env,
+    seed: int,
+    rng: np.random.Generator,
+    action_noise: float = 0.0,
+    subtasks: Sequence[str] | None = None,
 ) -> tuple[list[dict], dict]:
-    """One expert episode with a subtask order drawn from ``rng`` (as many subtasks as the env's
-    ``num_subtasks``); returns its frames and the final info (``is_success``, ``completed``) with the
-    ``order`` added. With ``action_noise`` > 0 the env executes the expert's action plus Gaussian noise of
+    """One expert episode doing the env's ``num_subtasks`` subtasks: the first of ``subtasks`` in that
+    order, or (``subtasks`` None) an order drawn from ``rng``. Returns its frames and the final info
+    (``is_success``, ``completed``) with the ``order`` added. With ``action_noise`` > 0 the env executes the expert's action plus Gaussian noise of
     that standard deviation (in the env's action units: rad for ``joint_position``) while the frame keeps
     the expert's own action (DART, Laskey et al. 2017): the demos then show the expert correcting from states
     off its own path. The actions are in the env's ``action_mode``."""
     from .kitchen_expert import KitchenIKExpert
 
     obs, _ = env.reset(seed=seed)
-    order = [str(task) for task in rng.permutation(SUBTASKS)[: env.unwrapped.num_subtasks]]
+    num_subtasks = env.unwrapped.num_subtasks
+    if subtasks is None:
+        order = [str(task) for task in rng.permutation(SUBTASKS)[:num_subtasks]]
+    else:
+        order = check_subtask_order(subtasks, num_subtasks)[:num_subtasks]
     expert = KitchenIKExpert(order)
     # Its own generator, so that the noise leaves the subtask orders of later episodes as they were.
     noise_rng = np.random.default_rng([seed, 1])
@@ -119,9 +132,13 @@ def record_kitchen(
     num_subtasks: int = len(SUBTASKS),
     action_noise: float = 0.0,
     action_mode: str = "joint_velocity",
+    subtasks: Sequence[str] | None = None,
 ) -> RecordingSummary:
+    """Kitchen demos; ``subtasks`` fixes the expert's order (see ``run_kitchen_expert``)."""
     if action_noise < 0:
         raise ValueError(f"action_noise must be >= 0, got {action_noise}")
+    if subtasks is not None:
+        check_subtask_order(subtasks, num_subtasks)
     import gymnasium as gym
 
     from . import KITCHEN_GYM_ID
@@ -134,7 +151,7 @@ def record_kitchen(
         action_mode=action_mode,
     )
     dataset = create_kitchen_dataset(repo_id, root, action_mode)
-    run_expert = functools.partial(run_kitchen_expert, action_noise=action_noise)
+    run_expert = functools.partial(run_kitchen_expert, action_noise=action_noise, subtasks=subtasks)
     return _record_successes(env, dataset, run_expert, episodes, seed, TASK_DESCRIPTION, "kitchen expert")
 
 
@@ -145,6 +162,7 @@ def _record_successes(
     episodes to ``dataset``, which is finalized; the env is closed."""
     rng = np.random.default_rng(seed)
     kept = frames_written = 0
+    kept_per_subtask = Counter()
     start = time.perf_counter()
     with tqdm(range(seed, seed + episodes), desc=desc, unit="episode") as bar:
         for episode_seed in bar:
@@ -155,10 +173,12 @@ def _record_successes(
                 dataset.save_episode()
                 kept += 1
                 frames_written += len(frames)
+                kept_per_subtask.update(info.get("completed", ()))
             bar.set_postfix(kept=kept)
     dataset.finalize()
     env.close()
-    return RecordingSummary(episodes, kept, frames_written, time.perf_counter() - start)
+    per_subtask = dict(sorted(kept_per_subtask.items()))
+    return RecordingSummary(episodes, kept, frames_written, time.perf_counter() - start, per_subtask)
 
 
 PUSHT_TASK = "push the T-shaped block onto the target"
@@ -359,6 +379,14 @@ def main(argv: list[str] | None = None) -> int:
         "--env.num_subtasks)",
     )
     parser.add_argument(
+        "--subtasks",
+        nargs="+",
+        choices=SUBTASKS,
+        default=None,
+        help="kitchen only: the subtasks the expert does, in this order (the first --num-subtasks of them), "
+        "e.g. --subtasks 'slide cabinet'; default: a random order of the four per episode",
+    )
+    parser.add_argument(
         "--obs-type",
         default="pixels_agent_pos",
         choices=["pixels_agent_pos", "environment_state_agent_pos"],
@@ -385,6 +413,7 @@ def main(argv: list[str] | None = None) -> int:
             args.num_subtasks,
             args.action_noise,
             args.action_mode,
+            args.subtasks,
         )
     elif args.task == "pusht":
         summary = record_pusht(
