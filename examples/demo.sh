@@ -3,13 +3,15 @@
 # train msci with lerobot-train, score it with lerobot-eval, then print the success rate (p1..pN) and
 # the per-chunk latency. `make demo` runs it inside the project's .venv (built first if missing).
 #
-# By default each episode asks for one subtask, any of the four (the expert picks one at random, so the
-# demos are multimodal): the full four-subtask chain needs more training than 30 CPU minutes allow
-# (README, "Measured so far"). NUM_SUBTASKS=4 EPISODE_LENGTH=450 runs Diffusion Policy's benchmark task.
+# By default each episode asks for one subtask, any of the four, and every demo opens the slide cabinet
+# (DEMO_SUBTASKS, comma-separated, fixes the expert's order; empty: a random order per demo, multimodal demos).
+# The full four-subtask chain needs more training than 30 CPU minutes allow (docs/findings.md):
+# NUM_SUBTASKS=4 EPISODE_LENGTH=450 runs Diffusion Policy's benchmark task, with random orders by default.
 #
 #   bash examples/demo.sh                      # defaults measured in the README (2-core CPU)
 #   STEPS=500 EVAL_EPISODES=10 bash examples/demo.sh   # a quicker, weaker run
 #   TRAIN_ARGS="--policy.use_aga=true" bash examples/demo.sh   # extra lerobot-train arguments
+#   DEMO_SUBTASKS= bash examples/demo.sh        # demos of a random subtask each
 #   (also DEMO_EPISODES, N_ACTION_STEPS, LATENCY_CHUNKS, OUT)
 set -euo pipefail
 
@@ -19,6 +21,8 @@ STEPS=${STEPS:-2800}
 EVAL_EPISODES=${EVAL_EPISODES:-50}
 NUM_SUBTASKS=${NUM_SUBTASKS:-1}
 EPISODE_LENGTH=${EPISODE_LENGTH:-200}
+# Unimodal demos of one subtask measured better than a random subtask per demo (docs/findings.md).
+if [ "$NUM_SUBTASKS" = 1 ]; then DEMO_SUBTASKS=${DEMO_SUBTASKS-slide cabinet}; else DEMO_SUBTASKS=${DEMO_SUBTASKS-}; fi
 # One-step chunks are cheap, so the policy replans at every control step (measured: docs/findings.md).
 N_ACTION_STEPS=${N_ACTION_STEPS:-1}
 LATENCY_CHUNKS=${LATENCY_CHUNKS:-100}
@@ -30,12 +34,14 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 start=$(date +%s)
 say() { echo -e "\n=== [$(( $(date +%s) - start ))s] $*"; }
 
-say "1/4 recording $DEMO_EPISODES scripted-expert Kitchen episodes of $NUM_SUBTASKS subtask(s) (failures are dropped)"
-# Demos of an earlier run are reused only if they were recorded for the same number of subtasks.
-DEMOS="$OUT/demos_${NUM_SUBTASKS}_subtasks"
+say "1/4 recording $DEMO_EPISODES scripted-expert Kitchen episodes of $NUM_SUBTASKS subtask(s) (${DEMO_SUBTASKS:-random order}; failures are dropped)"
+ORDER=()
+if [ -n "$DEMO_SUBTASKS" ]; then IFS=, read -r -a names <<< "$DEMO_SUBTASKS"; ORDER=(--subtasks "${names[@]}"); fi
+# Demos of an earlier run are reused only if they were recorded for the same subtasks.
+DEMOS="$OUT/demos_${NUM_SUBTASKS}_subtasks_$(echo "${DEMO_SUBTASKS:-random}" | tr ' ,' '_-')"
 if [ ! -f "$DEMOS/meta/info.json" ]; then
   rm -rf "$DEMOS"
-  msci-record-demos --task kitchen --episodes "$DEMO_EPISODES" --num-subtasks "$NUM_SUBTASKS" \
+  msci-record-demos --task kitchen --episodes "$DEMO_EPISODES" --num-subtasks "$NUM_SUBTASKS" "${ORDER[@]}" \
     --root "$DEMOS" --repo-id local/msci_kitchen_demo
 fi
 

@@ -38,6 +38,8 @@ def test_demo_script_runs_every_stage_and_prints_the_results(tmp_path):
         "4/4 results",
     ):
         assert stage in log
+    # The default demos all open the slide cabinet (the recorder counts them per subtask).
+    assert "kept 1 episodes" in log and "; slide cabinet: 1" in log
     # The default task asks for one subtask, so only p1 is printed.
     assert "completing at least k of 1 subtask(s)" in log
     assert re.search(r"p1=\d\.\d{3}\n", log) and "p2=" not in log

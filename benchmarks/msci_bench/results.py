@@ -4,6 +4,7 @@ beside it, and PNG plots."""
 from __future__ import annotations
 
 import json
+import os
 import platform
 from collections.abc import Mapping, Sequence
 from datetime import UTC, datetime
@@ -19,7 +20,8 @@ def header_lines(title: str, smoke: bool, command: str, budget: list[str]) -> li
         "",
         f"- date: {datetime.now(UTC).isoformat(timespec='seconds')}",
         f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
-        f"{torch.get_num_threads()} torch threads, torch {torch.__version__}, "
+        f"{os.cpu_count()} CPU cores, {torch.get_num_threads()} torch threads in the runner's own process (a "
+        f"subprocess's are in the budget), torch {torch.__version__}, "
         f"{'CUDA ' + torch.cuda.get_device_name() if torch.cuda.is_available() else 'CPU only'}",
         f"- command: `{command.strip()}`",
         *[f"- {line}" for line in budget],
