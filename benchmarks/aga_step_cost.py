@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 import torch
-from msci_bench.results import bar_chart, header_lines, write_results
+from msci_bench.results import bar_chart, command_line, header_lines, write_results
 from msci_bench.stats import percentile
 from msci_bench.tiny_policy import DEFAULT_NETWORK, TINY_NETWORK, msci_policy
 from tqdm import tqdm
@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     worst_aga = max(r[3] for r in rows if r[0].startswith("AGA"))
     verdict = "met" if worst_aga <= TARGET_RATIO else "MISSED"
 
-    command = "python benchmarks/aga_step_cost.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = command_line(__file__, argv)
     lines = header_lines(
         "AGA training-step cost",
         args.smoke,

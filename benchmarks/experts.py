@@ -14,7 +14,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from msci_bench.results import bar_chart, header_lines, write_results
+from msci_bench.results import bar_chart, command_line, header_lines, write_results
 from tqdm import tqdm
 
 from lerobot_policy_msci.envs import KITCHEN_GYM_ID
@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
 
     per_subtask = {t: float(np.mean([t in e["completed"] for e in episodes])) for t in SUBTASKS}
     p = kitchen_metrics([len(e["completed"]) for e in episodes])
-    command = "python benchmarks/experts.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = command_line(__file__, argv)
     lines = header_lines(
         "Scripted experts",
         args.smoke,

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-from msci_bench.results import header_lines, write_results
+from msci_bench.results import command_line, header_lines, write_results
 from msci_bench.runs import BIN, cli_env, run_cli
 from msci_bench.tiny_policy import DEFAULT_NETWORK, SMALL_NETWORK_ARGS, msci_policy
 from msci_bench.toy_dataset import make_state_image_dataset
@@ -495,7 +495,7 @@ def main(argv: list[str] | None = None) -> int:
     lines = header_lines(
         "Faults tried as a hostile user would, and what each now gets",
         False,
-        "python benchmarks/faults.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        command_line(__file__, argv),
         [
             "each case builds its own toy dataset or checkpoint; lerobot-train runs use a small "
             "network (" + " ".join(SMALL_NETWORK_ARGS) + ")"

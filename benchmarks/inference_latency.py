@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 from msci_bench.latency import checkpoint_latency, measure
-from msci_bench.results import bar_chart, header_lines, write_results
+from msci_bench.results import bar_chart, command_line, header_lines, write_results
 from msci_bench.stats import percentile
 from msci_bench.tiny_policy import DEFAULT_NETWORK, TINY_NETWORK, msci_policy
 from tqdm import tqdm
@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         median, p95 = statistics.median(chunk), percentile(chunk, 0.95)
         rows.append((name, median, p95, raw[name]["amortised_ms"], p95 <= 1000 / CONTROL_HZ))
 
-    command = "python benchmarks/inference_latency.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = command_line(__file__, argv)
     lines = header_lines(
         "select_action latency on this CPU",
         args.smoke,

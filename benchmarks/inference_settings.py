@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
 import learning_curve
-from msci_bench.results import bar_chart, header_lines, write_results
+from msci_bench.results import bar_chart, command_line, header_lines, write_results
 from msci_bench.stats import one_sided_fisher_p
 from tqdm import tqdm
 
@@ -102,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     for (setting, seed, _, _), result in zip(jobs, results, strict=True):
         by_setting.setdefault(setting, {})[seed] = result
 
-    command = "python benchmarks/inference_settings.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = command_line(__file__, argv)
     lines = header_lines(
         "Inference settings: one-subtask Kitchen, p1 of the same checkpoints",
         args.smoke,

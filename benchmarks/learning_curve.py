@@ -22,14 +22,13 @@ import argparse
 import json
 import shutil
 import statistics
-import sys
 import time
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 from msci_bench.overrides import policy_config
-from msci_bench.results import header_lines, line_chart, write_results
+from msci_bench.results import command_line, header_lines, line_chart, write_results
 from msci_bench.runs import BIN, run_logged
 from msci_bench.suites import DIFFUSION_SIZE
 from msci_bench.tasks import KITCHEN_ENV_ARGS, task_metrics
@@ -584,7 +583,7 @@ def main(argv: list[str] | None = None) -> int:
 def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str] | None) -> None:
     labels = list(dict.fromkeys(label for label, _ in points))
     seeds = sorted({seed for _, seed in points})
-    command = "python benchmarks/learning_curve.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = command_line(__file__, argv)
     budget = next(iter(budgets.values()))
     lines = header_lines(
         "Learning curves: one-subtask Kitchen, p1 at 1 NFE",

@@ -32,7 +32,6 @@ import argparse
 import dataclasses
 import json
 import logging
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,7 +44,7 @@ from lerobot.policies import make_pre_post_processors
 from lerobot.policies.rtc import ActionQueue
 from lerobot.policies.rtc.configuration_rtc import RTCConfig
 from lerobot.rollout.inference.rtc import _normalize_prev_actions_length
-from msci_bench.results import header_lines, line_chart, write_results
+from msci_bench.results import command_line, header_lines, line_chart, write_results
 from msci_bench.stats import mean_p95, mean_std, one_sided_fisher_p
 from msci_bench.tasks import TASKS
 from tqdm import tqdm
@@ -329,7 +328,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def write_report(args, results: dict[str, dict[int, Episodes]], argv, episode_length: int) -> None:
     summaries = {name: {d: r.summary() for d, r in by_delay.items()} for name, by_delay in results.items()}
-    command = "python benchmarks/rtc_kitchen.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = command_line(__file__, argv)
     lines = header_lines(
         "Real-Time Chunking against sync inference under delay: one-subtask Kitchen, simulated time",
         args.smoke,

@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from msci_bench.results import bar_chart, header_lines, write_results
+from msci_bench.results import bar_chart, command_line, header_lines, write_results
 from msci_bench.runs import BIN, run_cli
 from msci_bench.stats import mean_p95, percentile
 from tqdm import tqdm
@@ -264,7 +264,7 @@ def write_report(args, out: Path, results: dict, argv: list[str]) -> None:
         f"lerobot-rollout on the simulated arm, sync against rtc: {args.camera[0]}x{args.camera[1]} camera, "
         f"{args.fps} Hz",
         args.smoke,
-        "python benchmarks/rtc_sim_arm.py " + " ".join(argv),
+        command_line(__file__, argv),
         [
             f"policy: msci, --policy.n_obs_steps=1, {args.train_steps} lerobot-train steps at batch "
             f"{args.batch_size} on {args.episodes} scripted-leader episodes of {args.episode_s:.0f} s (timing and "

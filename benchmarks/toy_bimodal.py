@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 import torch
-from msci_bench.results import header_lines, line_chart, write_results
+from msci_bench.results import command_line, header_lines, line_chart, write_results
 from msci_bench.stats import mean_std
 from msci_bench.tiny_policy import msci_policy
 from tqdm import tqdm
@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = {
         m: {n: mean_std([r["scores"][n]["hit_rate"] for r in runs]) for n in NFES} for m, runs in raw.items()
     }
-    command = "python benchmarks/toy_bimodal.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = command_line(__file__, argv)
     header = "| method | " + " | ".join(f"hit rate, {n} NFE" for n in NFES) + " | train s / seed |"
     lines = header_lines(
         "Toy bimodal chunks: one-step quality",

@@ -23,7 +23,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetad
 from lerobot.datasets.sampler import EpisodeAwareSampler
 from lerobot.policies.factory import make_policy, make_pre_post_processors
 from msci_bench.overrides import policy_config
-from msci_bench.results import bar_chart, header_lines, write_results
+from msci_bench.results import bar_chart, command_line, header_lines, write_results
 from tqdm import tqdm
 
 from lerobot_policy_msci import MsciConfig
@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     lines = header_lines(
         "Training throughput: samples per second of lerobot-train's loop",
         args.smoke,
-        "python benchmarks/training_throughput.py " + " ".join(argv if argv is not None else []),
+        command_line(__file__, argv),
         [
             f"dataset: `{args.dataset_root}`; batch {batch_size}; {warmup} warm-up steps, then {steps} timed",
             "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",

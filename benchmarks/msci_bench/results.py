@@ -6,11 +6,20 @@ from __future__ import annotations
 import json
 import os
 import platform
+import shlex
+import sys
 from collections.abc import Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 
 import torch
+
+
+def command_line(script: str, argv: Sequence[str] | None) -> str:
+    """How the benchmark ``script`` (its ``__file__``) was run, quoted so that it pastes into a shell: with
+    ``argv``, or the process's own arguments when None."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    return f"python benchmarks/{Path(script).name} {shlex.join(args)}".rstrip()
 
 
 def header_lines(title: str, smoke: bool, command: str, budget: list[str]) -> list[str]:
