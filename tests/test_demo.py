@@ -38,6 +38,8 @@ def test_demo_script_runs_every_stage_and_prints_the_results(tmp_path):
         "4/4 results",
     ):
         assert stage in log
+    # LeRobot's torchcodec traceback (no FFmpeg here) is one line in each process (the plugin's filter).
+    assert "[start of libtorchcodec loading traceback]" not in log
     # The default demos all open the slide cabinet (the recorder counts them per subtask).
     assert "kept 1 episodes" in log and "; slide cabinet: 1" in log
     # The default task asks for one subtask, so only p1 is printed.

@@ -2,6 +2,7 @@
 
 import importlib.metadata
 import json
+import logging
 import subprocess
 import sys
 import tomllib
@@ -66,6 +67,18 @@ def test_lerobot_discovers_the_plugin_without_importing_it_first():
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.strip().endswith("MsciPolicy")
+
+
+def test_lerobot_s_torchcodec_traceback_is_shortened_to_one_line_once_the_plugin_is_imported(caplog):
+    """LeRobot logs torchcodec's loading traceback when FFmpeg is missing; the plugin's filter (installed at
+    import) keeps one line. The record is made here, so the test does not depend on this machine's FFmpeg."""
+    from lerobot_policy_msci.torchcodec_warning import LEROBOT_LOGGER, SHORT_WARNING, TRACEBACK_MARKER
+
+    traceback = f"Could not load libtorchcodec.\n{TRACEBACK_MARKER}\nFFmpeg version 8: OSError ...\n" * 3
+    with caplog.at_level("WARNING", logger=LEROBOT_LOGGER):
+        logging.getLogger(LEROBOT_LOGGER).warning("%s\nFalling back to 'pyav'.", traceback)
+        logging.getLogger(LEROBOT_LOGGER).warning("another warning stays as it is")
+    assert [r.getMessage() for r in caplog.records] == [SHORT_WARNING, "another warning stays as it is"]
 
 
 def test_lerobot_train_lists_msci_as_a_policy_type():
