@@ -124,6 +124,7 @@ VARIANTS = {
     "diffusion": Variant((), "LeRobot's diffusion policy, its defaults, U-Net sized to msci", DIFFUSION_SIZE),
 }
 THRESHOLDS = (0.5, 0.8, 0.95)
+DEFAULT_EVAL_SEED = 200_000
 # A budget's success is the mean over its last checkpoints, not the best one (Diffusion Policy averages its last 10).
 FINAL_POINTS = 3
 
@@ -405,6 +406,12 @@ def demos_action_mode(work: Path) -> str:
     return (recorded_demo_settings(work) or {}).get("action_mode", "joint_velocity")
 
 
+def eval_folder(eval_seed: int) -> str:
+    """The work dir's folder of evaluations on ``eval_seed``: each seed base has its own, so that scoring the
+    checkpoints on other episodes keeps the earlier scores (``eval`` for the default base)."""
+    return "eval" if eval_seed == DEFAULT_EVAL_SEED else f"eval_{eval_seed}"
+
+
 def demos_kept(root: Path) -> int:
     """Episodes in the recorded demo dataset."""
     return json.loads((root / "meta" / "info.json").read_text())["total_episodes"]
@@ -459,7 +466,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument(
-        "--eval-seed", type=int, default=200_000, help="evaluation seed base; + the training seed"
+        "--eval-seed",
+        type=int,
+        default=DEFAULT_EVAL_SEED,
+        help="evaluation seed base; + the training seed (another base evaluates into its own folder)",
     )
     parser.add_argument(
         "--online-at",
@@ -568,7 +578,7 @@ def main(argv: list[str] | None = None) -> int:
         label, seed, step, checkpoint = job
         policy = online_weights(checkpoint) if label.endswith("(online weights)") else checkpoint
         label_dir = label.replace(" ", "_").replace("(", "").replace(")", "")
-        out_dir = args.work_dir / "eval" / label_dir / f"seed{seed}" / f"{step:06d}"
+        out_dir = args.work_dir / eval_folder(args.eval_seed) / label_dir / f"seed{seed}" / f"{step:06d}"
         return evaluate(policy, out_dir, args.eval_seed + seed, budget, args.threads)
 
     with ThreadPoolExecutor(args.eval_jobs) as pool:

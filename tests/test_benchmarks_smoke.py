@@ -579,6 +579,10 @@ def test_learning_curve_smoke_with_joint_targets_and_one_demo_subtask_records_tr
     assert (
         "--action-mode joint_position --subtasks 'light switch'" in text and "does the light switch" in text
     )
+    # Other evaluation episodes go to their own folder; the trained run and the first scores stay.
+    assert learning_curve.main([*argv, "--eval-seed", "123", "--out", str(out)]) == 0
+    again = json.loads((work / "eval_123" / "one_obs" / "seed0" / "000004" / "eval_result.json").read_text())
+    assert "--seed=123" in again["command"] and (work / "eval" / "one_obs" / "seed0" / "000004").is_dir()
     with pytest.raises(SystemExit, match="holds demos recorded with"):
         learning_curve.main(["--smoke", "--variants", "one_obs", "--work-dir", str(work), "--out", str(out)])
 
