@@ -3,15 +3,15 @@
 # train msci with lerobot-train, score it with lerobot-eval, then print the success rate (p1..pN) and
 # the per-chunk latency. `make demo` runs it inside the project's .venv (built first if missing).
 #
-# By default each episode asks for one subtask, any of the four, and every demo opens the slide cabinet
-# (DEMO_SUBTASKS, comma-separated, fixes the expert's order; empty: a random order per demo, multimodal demos).
-# The full four-subtask chain needs more training than 30 CPU minutes allow (docs/findings.md):
-# NUM_SUBTASKS=4 EPISODE_LENGTH=450 runs Diffusion Policy's benchmark task, with random orders by default.
+# By default each episode asks for one subtask, any of the four (the expert picks one at random, so the
+# demos are multimodal; DEMO_SUBTASKS, comma-separated, fixes the expert's order instead). The full
+# four-subtask chain needs more training than 30 CPU minutes allow (docs/findings.md):
+# NUM_SUBTASKS=4 EPISODE_LENGTH=450 runs Diffusion Policy's benchmark task.
 #
 #   bash examples/demo.sh                      # defaults measured in the README (2-core CPU)
 #   STEPS=500 EVAL_EPISODES=10 bash examples/demo.sh   # a quicker, weaker run
 #   TRAIN_ARGS="--policy.use_aga=true" bash examples/demo.sh   # extra lerobot-train arguments
-#   DEMO_SUBTASKS= bash examples/demo.sh        # demos of a random subtask each
+#   DEMO_SUBTASKS="slide cabinet" bash examples/demo.sh   # demos that all open the slide cabinet
 #   (also DEMO_EPISODES, N_ACTION_STEPS, LATENCY_CHUNKS, OUT)
 set -euo pipefail
 
@@ -21,8 +21,9 @@ STEPS=${STEPS:-2800}
 EVAL_EPISODES=${EVAL_EPISODES:-50}
 NUM_SUBTASKS=${NUM_SUBTASKS:-1}
 EPISODE_LENGTH=${EPISODE_LENGTH:-200}
-# Unimodal demos of one subtask measured better than a random subtask per demo (docs/findings.md).
-if [ "$NUM_SUBTASKS" = 1 ]; then DEMO_SUBTASKS=${DEMO_SUBTASKS-slide cabinet}; else DEMO_SUBTASKS=${DEMO_SUBTASKS-}; fi
+# Empty: a random order per demo. Demos of the slide cabinet only did not score higher over 3 seeds
+# (docs/findings.md, 2026-12-18).
+DEMO_SUBTASKS=${DEMO_SUBTASKS:-}
 # One-step chunks are cheap, so the policy replans at every control step (measured: docs/findings.md).
 N_ACTION_STEPS=${N_ACTION_STEPS:-1}
 LATENCY_CHUNKS=${LATENCY_CHUNKS:-100}

@@ -20,6 +20,7 @@ def test_demo_script_runs_every_stage_and_prints_the_results(tmp_path):
         "EVAL_EPISODES": "1",
         "EPISODE_LENGTH": "16",
         "LATENCY_CHUNKS": "2",
+        "DEMO_SUBTASKS": "light switch,kettle",
     }
     proc = subprocess.run(
         ["bash", str(REPO / "examples" / "demo.sh")],
@@ -40,8 +41,8 @@ def test_demo_script_runs_every_stage_and_prints_the_results(tmp_path):
         assert stage in log
     # LeRobot's torchcodec traceback (no FFmpeg here) is one line in each process (the plugin's filter).
     assert "[start of libtorchcodec loading traceback]" not in log
-    # The default demos all open the slide cabinet (the recorder counts them per subtask).
-    assert "kept 1 episodes" in log and "; slide cabinet: 1" in log
+    # DEMO_SUBTASKS reaches the recorder, which counts the kept demos per subtask.
+    assert "kept 1 episodes" in log and "; light switch: 1" in log
     # The default task asks for one subtask, so only p1 is printed.
     assert "completing at least k of 1 subtask(s)" in log
     assert re.search(r"p1=\d\.\d{3}\n", log) and "p2=" not in log
