@@ -86,10 +86,11 @@ def run_kitchen_expert(
 ) -> tuple[list[dict], dict]:
     """One expert episode doing the env's ``num_subtasks`` subtasks: the first of ``subtasks`` in that
     order, or (``subtasks`` None) an order drawn from ``rng``. Returns its frames and the final info
-    (``is_success``, ``completed``) with the ``order`` added. With ``action_noise`` > 0 the env executes the expert's action plus Gaussian noise of
-    that standard deviation (in the env's action units: rad for ``joint_position``) while the frame keeps
-    the expert's own action (DART, Laskey et al. 2017): the demos then show the expert correcting from states
-    off its own path. The actions are in the env's ``action_mode``."""
+    (``is_success``, ``completed``) with the ``order`` added. With ``action_noise`` > 0 the env executes
+    the expert's action plus Gaussian noise of that standard deviation (in the env's action units: rad for
+    ``joint_position``) while the frame keeps the expert's own action (DART, Laskey et al. 2017): the demos
+    then show the expert correcting from states off its own path. The actions are in the env's
+    ``action_mode``."""
     from .kitchen_expert import KitchenIKExpert
 
     obs, _ = env.reset(seed=seed)
