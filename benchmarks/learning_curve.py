@@ -100,6 +100,10 @@ CONSTANT_LR = (
 VARIANTS = {
     "demo": Variant((), "make demo's settings"),
     "demo_ema": Variant(EMA, "make demo's settings, moving average of the weights"),
+    "demo_state_range": Variant(
+        ("--policy.min_state_range=0.05",),
+        "make demo's settings, state ranges of at least 0.05 (object joints no demo moves are not stretched)",
+    ),
     "one_obs": Variant(ONE_OBS, "one observation step (no history window to load; what RTC requires)"),
     "one_obs_ema": Variant((*ONE_OBS, *EMA), "one observation step, moving average of the weights"),
     "fast": Variant(FAST, "one observation step (no history window to load), two actions per token"),

@@ -44,6 +44,12 @@ class MsciConfig(PreTrainedConfig):
             avoid chunks made mostly of padding (as Diffusion Policy does).
         normalization_mapping: Normalization mode per feature type. Actions are scaled to [-1, 1] so that
             they live at the scale of the Gaussian prior.
+        min_state_range: Smallest max - min that MIN_MAX normalization of "observation.state" and
+            "observation.environment_state" divides by. A dimension the demos hardly move (an object no demo
+            touches, whose recorded values are sensor noise) is widened about its centre to this range, so
+            that its noise is not stretched over [-1, 1], where it tells every frame apart and the network
+            can fit it instead of the task. In the features' own units (rad, m); 0 keeps the dataset's
+            ranges. Diffusion Policy's normalizer leaves dimensions of range below 1e-4 unscaled.
 
         vision_backbone: Image backbone. Only "resnet18" (torchvision), as in the paper.
         pretrained_backbone_weights_path: Optional local path to a torchvision ResNet-18 state dict
@@ -176,6 +182,7 @@ class MsciConfig(PreTrainedConfig):
             "ACTION": NormalizationMode.MIN_MAX,
         }
     )
+    min_state_range: float = 0.0
 
     # Observation encoders.
     vision_backbone: str = "resnet18"
@@ -254,6 +261,7 @@ class MsciConfig(PreTrainedConfig):
             f"in [1, horizon - n_obs_steps + 1] = [1, {self.horizon - self.n_obs_steps + 1}]",
             self.n_action_steps,
         )
+        _require(self.min_state_range >= 0.0, "min_state_range", ">= 0", self.min_state_range)
         _require(self.drop_n_last_frames >= 0, "drop_n_last_frames", ">= 0", self.drop_n_last_frames)
         _require(self.vision_backbone == "resnet18", "vision_backbone", '"resnet18"', self.vision_backbone)
         _require(

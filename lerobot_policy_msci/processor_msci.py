@@ -43,8 +43,11 @@ def make_msci_pre_post_processors(
     dtypes are cast to float32), adds a batch dimension, moves tensors to the policy's device and normalizes
     inputs and actions with ``dataset_stats`` (actions to [-1, 1], the scale of the Gaussian prior).
     Post-processing unnormalizes actions, refuses non-finite ones and moves them to the CPU. Extra keyword
-    arguments that LeRobot passes (for example ``dataset_meta``) are not needed.
+    arguments that LeRobot passes (for example ``dataset_meta``) are not needed. State ranges narrower than
+    ``config.min_state_range`` are widened first (``widen_narrow_state_ranges``).
     """
+    if dataset_stats is not None:
+        dataset_stats = widen_narrow_state_ranges(config, dataset_stats)
     steps = make_default_policy_processor_steps(config, dataset_stats, normalizer_device=config.device)
     check_observations = MsciObservationCheckStep(features=dict(config.input_features))
     return make_policy_processor_pipelines(
@@ -57,6 +60,31 @@ def make_msci_pre_post_processors(
         ],
         output_steps=[steps.unnormalize, MsciFiniteActionStep(), steps.to_cpu],
     )
+
+
+def widen_narrow_state_ranges(
+    config: MsciConfig, dataset_stats: dict[str, dict[str, Any]]
+) -> dict[str, dict[str, Any]]:
+    """A copy of ``dataset_stats`` in which the min and max of every MIN_MAX-normalized state input
+    (observation.state, observation.environment_state) are moved apart, about their centre, to at least
+    ``config.min_state_range``; other features and statistics are the same objects."""
+    if config.min_state_range <= 0:
+        return dataset_stats
+    widened = dict(dataset_stats)
+    for key, feature in config.input_features.items():
+        mode = config.normalization_mapping.get(feature.type.value, NormalizationMode.IDENTITY)
+        stats = dataset_stats.get(key, {})
+        if (
+            feature.type not in (FeatureType.STATE, FeatureType.ENV)
+            or NormalizationMode(mode) != NormalizationMode.MIN_MAX
+            or "min" not in stats
+            or "max" not in stats
+        ):
+            continue
+        low, high = (torch.as_tensor(np.asarray(stats[s]), dtype=torch.float64) for s in ("min", "max"))
+        centre, half = (low + high) / 2, torch.clamp((high - low) / 2, min=config.min_state_range / 2)
+        widened[key] = {**stats, "min": (centre - half).float(), "max": (centre + half).float()}
+    return widened
 
 
 def check_stats_are_finite(config: MsciConfig, dataset_stats: dict[str, dict[str, Any]]) -> None:

@@ -16,6 +16,7 @@ from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
             "n_action_steps must be in \\[1, horizon - n_obs_steps \\+ 1\\] = \\[1, 15\\]; got 16",
         ),
         ("n_obs_steps", 0, "n_obs_steps must be >= 1"),
+        ("min_state_range", -0.1, "min_state_range must be >= 0; got -0.1"),
         ("consistency_fraction", 0.0, "consistency_fraction must be in \\(0, 1\\)"),
         ("consistency_fraction", 1.0, "consistency_fraction"),
         ("aga_c_init", 0.0, "aga_c_init must be in \\(0, 1\\]; got 0.0"),

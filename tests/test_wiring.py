@@ -8,6 +8,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+import pytest
 import torch
 from lerobot.configs import PreTrainedConfig
 from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
@@ -134,3 +135,29 @@ def test_processors_normalize_actions_to_unit_range(state_image_dataset):
     torch.testing.assert_close(
         post(torch.ones(1, 2)), torch.as_tensor(stats["max"], dtype=torch.float32)[None]
     )
+
+
+def test_narrow_state_ranges_are_widened_so_that_their_noise_stays_small():
+    # A state of two joints: the first moves over [0, 2], the second is sensor noise about 0.3.
+    stats = {
+        "observation.state": {
+            "min": torch.tensor([0.0, 0.2999]),
+            "max": torch.tensor([2.0, 0.3001]),
+            "mean": torch.tensor([1.0, 0.3]),
+            "std": torch.tensor([0.5, 1e-4]),
+        },
+        "action": {"min": torch.tensor([-1.0]), "max": torch.tensor([1.0])},
+    }
+    frame = {"observation.state": torch.tensor([2.0, 0.3001]), "action": torch.tensor([0.5])}
+    state = {"observation.state": (2,)}
+    plain = make_msci_pre_post_processors(msci_config(state, action_dim=1), stats)[0](frame)
+    torch.testing.assert_close(plain["observation.state"], torch.tensor([[1.0, 1.0]]))
+
+    cfg = msci_config(state, action_dim=1, min_state_range=0.05)
+    widened = make_msci_pre_post_processors(cfg, stats)[0](frame)
+    # The moving joint keeps its range; the noise's 1e-4 is 1e-4 / 0.05 * 2 of the unit range, about its centre.
+    torch.testing.assert_close(widened["observation.state"], torch.tensor([[1.0, 0.004]]))
+    torch.testing.assert_close(widened["action"], plain["action"])
+    assert stats["observation.state"]["max"][1].item() == pytest.approx(
+        0.3001
+    )  # the dataset's stats are kept
