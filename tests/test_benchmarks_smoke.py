@@ -10,7 +10,7 @@ from pathlib import Path
 
 import aga_step_cost
 import pytest
-from msci_bench import runs, stats, suites, tasks
+from msci_bench import results, runs, stats, suites, tasks
 
 from lerobot_policy_msci.envs.configs import TACTILE_PLACE_FRONT_FEATURE, TACTILE_PLACE_TACTILE_FEATURES
 
@@ -26,6 +26,14 @@ def test_aga_step_cost_smoke_writes_a_table(tmp_path):
     raw = json.loads(out.with_suffix(".json").read_text())["raw_step_seconds"]
     assert set(raw) == set(aga_step_cost.METHODS) and all(len(v) == 2 for v in raw.values())
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("name", ["curve", "curve.md"])
+def test_results_are_markdown_and_json_whatever_out_is_named(tmp_path, name):
+    results.write_results(tmp_path / name, ["# table"], {"raw": [1]})
+    assert (tmp_path / "curve.md").read_text() == "# table\n"
+    assert json.loads((tmp_path / "curve.json").read_text()) == {"raw": [1]}
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["curve.json", "curve.md"]
 
 
 def test_example_aga_loop_runs():

@@ -39,7 +39,10 @@ def header_lines(title: str, smoke: bool, command: str, budget: list[str]) -> li
 
 
 def write_results(out: Path, lines: list[str], raw: dict) -> None:
-    """The markdown to ``out`` and ``raw`` to the JSON file beside it; prints the markdown."""
+    """The markdown to ``out`` (``.md`` added when it has another suffix or none) and ``raw`` to the JSON file
+    beside it; prints the markdown."""
+    if out.suffix != ".md":
+        out = out.with_name(out.name + ".md")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
     out.with_suffix(".json").write_text(json.dumps(raw, indent=1))
