@@ -62,6 +62,11 @@ def make_msci_pre_post_processors(
     )
 
 
+def normalization_mode(config: MsciConfig, feature: PolicyFeature) -> NormalizationMode:
+    """How ``config`` normalizes a feature of this type (IDENTITY where the mapping does not name it)."""
+    return NormalizationMode(config.normalization_mapping.get(feature.type.value, NormalizationMode.IDENTITY))
+
+
 def widen_narrow_state_ranges(
     config: MsciConfig, dataset_stats: dict[str, dict[str, Any]]
 ) -> dict[str, dict[str, Any]]:
@@ -72,16 +77,15 @@ def widen_narrow_state_ranges(
         return dataset_stats
     widened = dict(dataset_stats)
     for key, feature in config.input_features.items():
-        mode = config.normalization_mapping.get(feature.type.value, NormalizationMode.IDENTITY)
         stats = dataset_stats.get(key, {})
         if (
             feature.type not in (FeatureType.STATE, FeatureType.ENV)
-            or NormalizationMode(mode) != NormalizationMode.MIN_MAX
+            or normalization_mode(config, feature) != NormalizationMode.MIN_MAX
             or "min" not in stats
             or "max" not in stats
         ):
             continue
-        low, high = (torch.as_tensor(np.asarray(stats[s]), dtype=torch.float64) for s in ("min", "max"))
+        low, high = (torch.as_tensor(stats[s], dtype=torch.float64) for s in ("min", "max"))
         centre, half = (low + high) / 2, torch.clamp((high - low) / 2, min=config.min_state_range / 2)
         widened[key] = {**stats, "min": (centre - half).float(), "max": (centre + half).float()}
     return widened
@@ -94,8 +98,7 @@ def check_stats_are_finite(config: MsciConfig, dataset_stats: dict[str, dict[str
     (a fine-tuned run's processors are loaded, not built here)."""
     features = {**config.input_features, **config.output_features}
     for key, feature in features.items():
-        mode = config.normalization_mapping.get(feature.type.value, NormalizationMode.IDENTITY)
-        for stat in STATS_USED.get(NormalizationMode(mode), ()):
+        for stat in STATS_USED.get(normalization_mode(config, feature), ()):
             value = dataset_stats.get(key, {}).get(stat)
             if value is None:
                 continue

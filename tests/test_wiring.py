@@ -158,6 +158,5 @@ def test_narrow_state_ranges_are_widened_so_that_their_noise_stays_small():
     # The moving joint keeps its range; the noise's 1e-4 is 1e-4 / 0.05 * 2 of the unit range, about its centre.
     torch.testing.assert_close(widened["observation.state"], torch.tensor([[1.0, 0.004]]))
     torch.testing.assert_close(widened["action"], plain["action"])
-    assert stats["observation.state"]["max"][1].item() == pytest.approx(
-        0.3001
-    )  # the dataset's stats are kept
+    # The dataset's stats are kept.
+    assert stats["observation.state"]["max"][1].item() == pytest.approx(0.3001)
