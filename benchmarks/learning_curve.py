@@ -40,7 +40,8 @@ from lerobot_policy_msci.envs.kitchen import ACTION_MODES, SUBTASKS
 
 RESULTS = Path(__file__).parent / "results"
 TASK = "kitchen_one_subtask"
-# `make demo`'s lerobot-train settings (examples/demo.sh), the base of every variant.
+# `make demo`'s lerobot-train settings (examples/demo.sh) until 2026-12-19, the base of every variant, so that the
+# results measured on them still reproduce; make demo now trains as `demo_all_frames` (tested).
 DEMO_TRAIN_ARGS = (
     "--policy.type=msci",
     "--policy.hidden_dim=128",
@@ -103,6 +104,11 @@ VARIANTS = {
     "demo_state_range": Variant(
         ("--policy.min_state_range=0.05",),
         "make demo's settings, state ranges of at least 0.05 (object joints no demo moves are not stretched)",
+    ),
+    "demo_all_frames": Variant(
+        ("--policy.drop_n_last_frames=0",),
+        "make demo's settings, every frame a training sample (demos end at the success, which the 7 dropped "
+        "frames held)",
     ),
     "one_obs": Variant(ONE_OBS, "one observation step (no history window to load; what RTC requires)"),
     "one_obs_ema": Variant((*ONE_OBS, *EMA), "one observation step, moving average of the weights"),

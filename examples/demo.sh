@@ -3,15 +3,16 @@
 # train msci with lerobot-train, score it with lerobot-eval, then print the success rate (p1..pN) and
 # the per-chunk latency. `make demo` runs it inside the project's .venv (built first if missing).
 #
-# By default each episode asks for one subtask, any of the four (the expert picks one at random, so the
-# demos are multimodal; DEMO_SUBTASKS, comma-separated, fixes the expert's order instead). The full
-# four-subtask chain needs more training than 30 CPU minutes allow (docs/findings.md):
-# NUM_SUBTASKS=4 EPISODE_LENGTH=450 runs Diffusion Policy's benchmark task.
+# By default each episode asks for one subtask, any of the four, and the demos all open the slide cabinet
+# (DEMO_SUBTASKS=random: the expert picks one at random per demo, so the demos are multimodal; a
+# comma-separated list fixes the expert's order). The full four-subtask chain needs more training than
+# 30 CPU minutes allow (docs/findings.md): NUM_SUBTASKS=4 EPISODE_LENGTH=450 runs Diffusion Policy's
+# benchmark task, with a random order per demo.
 #
 #   bash examples/demo.sh                      # defaults measured in the README (2-core CPU)
 #   STEPS=500 EVAL_EPISODES=10 bash examples/demo.sh   # a quicker, weaker run
 #   TRAIN_ARGS="--policy.use_aga=true" bash examples/demo.sh   # extra lerobot-train arguments
-#   DEMO_SUBTASKS="slide cabinet" bash examples/demo.sh   # demos that all open the slide cabinet
+#   DEMO_SUBTASKS=random bash examples/demo.sh   # a random subtask per demo
 #   (also DEMO_EPISODES, N_ACTION_STEPS, LATENCY_CHUNKS, OUT)
 set -euo pipefail
 
@@ -21,9 +22,9 @@ STEPS=${STEPS:-2800}
 EVAL_EPISODES=${EVAL_EPISODES:-50}
 NUM_SUBTASKS=${NUM_SUBTASKS:-1}
 EPISODE_LENGTH=${EPISODE_LENGTH:-200}
-# Empty: a random order per demo. Demos of the slide cabinet only did not score higher over 3 seeds
-# (docs/findings.md, 2026-12-18).
-DEMO_SUBTASKS=${DEMO_SUBTASKS:-}
+# One-subtask demos that all open the slide cabinet master the task, random ones do not (docs/findings.md,
+# 2026-12-20); longer tasks get a random order per demo.
+DEMO_SUBTASKS=${DEMO_SUBTASKS:-$([ "$NUM_SUBTASKS" = 1 ] && echo "slide cabinet" || echo random)}
 # One-step chunks are cheap, so the policy replans at every control step (measured: docs/findings.md).
 N_ACTION_STEPS=${N_ACTION_STEPS:-1}
 LATENCY_CHUNKS=${LATENCY_CHUNKS:-100}
@@ -35,11 +36,11 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 start=$(date +%s)
 say() { echo -e "\n=== [$(( $(date +%s) - start ))s] $*"; }
 
-say "1/4 recording $DEMO_EPISODES scripted-expert Kitchen episodes of $NUM_SUBTASKS subtask(s) (${DEMO_SUBTASKS:-random order}; failures are dropped)"
+say "1/4 recording $DEMO_EPISODES scripted-expert Kitchen episodes of $NUM_SUBTASKS subtask(s) ($DEMO_SUBTASKS; failures are dropped)"
 ORDER=()
-if [ -n "$DEMO_SUBTASKS" ]; then IFS=, read -r -a names <<< "$DEMO_SUBTASKS"; ORDER=(--subtasks "${names[@]}"); fi
+if [ "$DEMO_SUBTASKS" != random ]; then IFS=, read -r -a names <<< "$DEMO_SUBTASKS"; ORDER=(--subtasks "${names[@]}"); fi
 # Demos of an earlier run are reused only if they were recorded for the same subtasks.
-DEMOS="$OUT/demos_${NUM_SUBTASKS}_subtasks_$(echo "${DEMO_SUBTASKS:-random}" | tr ' ,' '_-')"
+DEMOS="$OUT/demos_${NUM_SUBTASKS}_subtasks_$(echo "$DEMO_SUBTASKS" | tr ' ,' '_-')"
 if [ ! -f "$DEMOS/meta/info.json" ]; then
   rm -rf "$DEMOS"
   msci-record-demos --task kitchen --episodes "$DEMO_EPISODES" --num-subtasks "$NUM_SUBTASKS" "${ORDER[@]}" \
@@ -48,12 +49,15 @@ fi
 
 say "2/4 training msci for $STEPS steps with lerobot-train"
 rm -rf "$OUT/train"
+# Every frame is a training sample: each demo stops the moment its subtask succeeds, so its last frames are the
+# ones that complete it (docs/findings.md, 2026-12-20).
 lerobot-train \
   --dataset.repo_id=local/msci_kitchen_demo --dataset.root="$DEMOS" \
   --policy.type=msci --policy.push_to_hub=false --policy.device=cpu \
   --policy.hidden_dim=128 --policy.num_heads=4 --policy.obs_token_dim=128 --policy.fusion_num_layers=1 \
   --policy.use_aga=false --policy.consistency_loss_reduction=mean \
   --policy.optimizer_lr=5e-4 --policy.scheduler_warmup_steps=200 --policy.n_action_steps="$N_ACTION_STEPS" \
+  --policy.drop_n_last_frames=0 \
   --policy.consistency_schedule_steps="$STEPS" --steps="$STEPS" --batch_size=64 \
   --num_workers=1 --save_freq="$STEPS" --log_freq=200 --wandb.enable=false \
   --output_dir="$OUT/train" $TRAIN_ARGS

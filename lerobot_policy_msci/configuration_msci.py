@@ -41,7 +41,8 @@ class MsciConfig(PreTrainedConfig):
         n_action_steps: Actions of each chunk that are executed before a new chunk is generated. Must be
             <= horizon - n_obs_steps + 1.
         drop_n_last_frames: Frames at the end of each episode that are not used as training samples, to
-            avoid chunks made mostly of padding (as Diffusion Policy does).
+            avoid chunks made mostly of padding (as Diffusion Policy does). Demos that stop the moment the
+            task succeeds (a scripted expert's) need 0: their last frames are the ones that complete it.
         normalization_mapping: Normalization mode per feature type. Actions are scaled to [-1, 1] so that
             they live at the scale of the Gaussian prior.
         min_state_range: Smallest max - min that MIN_MAX normalization of "observation.state" and

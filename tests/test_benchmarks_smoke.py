@@ -625,6 +625,21 @@ def test_every_learning_curve_variant_is_a_valid_lerobot_train_command(tmp_path)
             assert config.policy.type == "msci" and config.policy.consistency_schedule_steps == 28, name
 
 
+def test_make_demo_trains_with_the_learning_curve_variant_that_measures_it():
+    import re
+
+    import learning_curve
+
+    lines = (Path(__file__).parents[1] / "examples" / "demo.sh").read_text().splitlines()
+    script = "\n".join(line for line in lines if not line.lstrip().startswith("#"))
+    # make demo's fixed policy settings (those set from its shell variables are its N_ACTION_STEPS=1 etc.).
+    demo = {arg for arg in re.findall(r"--policy\.\w+=[^\s\\]+", script) if "$" not in arg}
+    demo -= {"--policy.push_to_hub=false", "--policy.device=cpu"}
+    variant = learning_curve.VARIANTS["demo_all_frames"]
+    measured = {*variant.base, *variant.train_args} - {"--policy.n_action_steps=1"}
+    assert demo == measured
+
+
 def test_learning_curve_stops_at_the_first_failed_training(tmp_path, monkeypatch):
     import learning_curve
 
