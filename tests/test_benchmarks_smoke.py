@@ -625,19 +625,46 @@ def test_every_learning_curve_variant_is_a_valid_lerobot_train_command(tmp_path)
             assert config.policy.type == "msci" and config.policy.consistency_schedule_steps == 28, name
 
 
-def test_make_demo_trains_with_the_learning_curve_variant_that_measures_it():
-    import re
+def make_demo_train_args(tmp_path: Path, **env: str) -> set[str]:
+    """The --policy arguments examples/demo.sh hands lerobot-train, read from stand-ins for the recorder and
+    lerobot-train on the PATH (the stand-in trainer stops the script)."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir(exist_ok=True)
+    (bin_dir / "msci-record-demos").write_text(
+        '#!/bin/bash\nwhile [ "$1" != --root ]; do shift; done; mkdir -p "$2/meta"; echo {} > "$2/meta/info.json"\n'
+    )
+    (bin_dir / "lerobot-train").write_text(f'#!/bin/bash\nprintf "%s\\n" "$@" > {tmp_path}/args; exit 3\n')
+    for stub in bin_dir.iterdir():
+        stub.chmod(0o755)
+    out = tmp_path / f"demo_{len(list(tmp_path.iterdir()))}"
+    proc = subprocess.run(
+        ["bash", str(Path(__file__).parents[1] / "examples" / "demo.sh")],
+        env={**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}", "OUT": str(out), **env},
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    args = set((tmp_path / "args").read_text().split())
+    return {a for a in args if a.startswith("--policy.")} - {
+        "--policy.push_to_hub=false",
+        "--policy.device=cpu",
+    }
 
+
+def test_make_demo_trains_with_the_learning_curve_variants_that_measure_it(tmp_path):
     import learning_curve
 
-    lines = (Path(__file__).parents[1] / "examples" / "demo.sh").read_text().splitlines()
-    script = "\n".join(line for line in lines if not line.lstrip().startswith("#"))
-    # make demo's fixed policy settings (those set from its shell variables are its N_ACTION_STEPS=1 etc.).
-    demo = {arg for arg in re.findall(r"--policy\.\w+=[^\s\\]+", script) if "$" not in arg}
-    demo -= {"--policy.push_to_hub=false", "--policy.device=cpu"}
-    variant = learning_curve.VARIANTS["demo_all_frames"]
-    measured = {*variant.base, *variant.train_args} - {"--policy.n_action_steps=1"}
-    assert demo == measured
+    def variant_args(name: str) -> set[str]:
+        variant = learning_curve.VARIANTS[name]
+        return {*variant.base, *variant.train_args, "--policy.consistency_schedule_steps=2800"}
+
+    # The default (slide-cabinet demos, every frame) is demo_all_frames; random one-subtask demos keep Diffusion
+    # Policy's 7 dropped frames, the `demo` variant.
+    assert make_demo_train_args(tmp_path) == variant_args("demo_all_frames")
+    assert make_demo_train_args(tmp_path, DEMO_SUBTASKS="random") == {
+        *variant_args("demo"),
+        "--policy.drop_n_last_frames=7",
+    }
 
 
 def test_learning_curve_stops_at_the_first_failed_training(tmp_path, monkeypatch):
