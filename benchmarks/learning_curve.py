@@ -1,4 +1,5 @@
-"""Learning curves on one-subtask Kitchen: success against training wall-clock and steps, with the stock CLIs.
+"""Learning curves on Kitchen (one subtask, or the four-subtask chain with --num-subtasks 4): success against
+training wall-clock and steps, with the stock CLIs.
 
     python benchmarks/learning_curve.py --variants demo fast --seeds 0 1 2 --steps 8000 --save-every 1000
     python benchmarks/learning_curve.py --smoke      # a minute or two; what the test suite runs
@@ -31,15 +32,15 @@ from msci_bench.overrides import policy_config
 from msci_bench.results import command_line, header_lines, line_chart, write_results
 from msci_bench.runs import BIN, run_logged
 from msci_bench.suites import DIFFUSION_SIZE
-from msci_bench.tasks import KITCHEN_ENV_ARGS, task_metrics
+from msci_bench.tasks import KITCHEN_ENV_ARGS, TASKS, task_metrics
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
-from lerobot_policy_msci.envs.kitchen import ACTION_MODES, SUBTASKS
+from lerobot_policy_msci.envs.kitchen import ACTION_MODES, SUBTASKS, check_subtask_order
 
 RESULTS = Path(__file__).parent / "results"
-TASK = "kitchen_one_subtask"
+TASK = "kitchen_one_subtask"  # the default task (--num-subtasks 1); the chain is "kitchen"
 # `make demo`'s lerobot-train settings (examples/demo.sh) until 2026-12-19, the base of every variant, so that the
 # results measured on them still reproduce; make demo now trains as `demo_all_frames` (tested).
 DEMO_TRAIN_ARGS = (
@@ -153,7 +154,17 @@ class Budget:
     device: str = "cpu"  # where lerobot-train and lerobot-eval run
     demo_action_noise: float = 0.0  # msci-record-demos --action-noise (DART)
     action_mode: str = "joint_velocity"  # the demos' and the env's --action-mode
-    demo_subtask: str | None = None  # msci-record-demos --subtasks (None: a random subtask per demo)
+    demo_subtasks: tuple[str, ...] = ()  # msci-record-demos --subtasks, the expert's order (none: random)
+    num_subtasks: int = 1  # subtasks an episode asks for: 1 or the four-subtask chain
+
+    @property
+    def task(self) -> str:
+        return TASK if self.num_subtasks == 1 else "kitchen"
+
+    @property
+    def metric(self) -> str:
+        """The success measure: p<num_subtasks>, the fraction of episodes that complete the whole task."""
+        return f"p{self.num_subtasks}"
 
 
 SMOKE = Budget(
@@ -219,7 +230,7 @@ def drop_partial_checkpoints(run_dir: Path) -> int | None:
 def train_command(variant: Variant, seed: int, demos: Path, run_dir: Path, budget: Budget) -> list[str]:
     return [
         str(BIN / "lerobot-train"),
-        f"--dataset.repo_id=local/{TASK}_curve",
+        f"--dataset.repo_id=local/{budget.task}_curve",
         f"--dataset.root={demos}",
         *variant.base,
         *variant.train_args,
@@ -323,7 +334,7 @@ def evaluate(
         str(BIN / "lerobot-eval"),
         f"--policy.path={policy_dir}",
         *KITCHEN_ENV_ARGS,
-        "--env.num_subtasks=1",
+        f"--env.num_subtasks={budget.num_subtasks}",
         f"--env.episode_length={budget.episode_length}",
         f"--eval.n_episodes={budget.eval_episodes}",
         f"--eval.batch_size={budget.eval_batch_size}",
@@ -346,7 +357,7 @@ def evaluate(
         "eval_s": seconds,
         "episodes": len(successes),
         "successes": sum(successes),
-        **task_metrics(TASK, eval_info),
+        **task_metrics(budget.task, eval_info),
         "command": cmd,
     }
     done.write_text(json.dumps(result, indent=1))
@@ -362,7 +373,8 @@ def record_demos(work: Path, budget: Budget) -> Path:
         "episodes": budget.demo_episodes,
         "action_noise": budget.demo_action_noise,
         "action_mode": budget.action_mode,
-        "subtasks": [budget.demo_subtask] if budget.demo_subtask else [],
+        "subtasks": list(budget.demo_subtasks),
+        "num_subtasks": budget.num_subtasks,
     }
     recorded = recorded_demo_settings(work)
     if recorded is not None and recorded != settings:
@@ -380,18 +392,18 @@ def record_demos(work: Path, budget: Budget) -> Path:
                 "--task",
                 "kitchen",
                 "--num-subtasks",
-                "1",
+                str(budget.num_subtasks),
                 "--episodes",
                 str(budget.demo_episodes),
                 "--action-noise",
                 str(budget.demo_action_noise),
                 "--action-mode",
                 budget.action_mode,
-                *(["--subtasks", budget.demo_subtask] if budget.demo_subtask else []),
+                *(["--subtasks", *budget.demo_subtasks] if budget.demo_subtasks else []),
                 "--root",
                 str(partial),
                 "--repo-id",
-                f"local/{TASK}_curve",
+                f"local/{budget.task}_curve",
             ],
             work / "record.log",
             threads=1,
@@ -404,11 +416,13 @@ def record_demos(work: Path, budget: Budget) -> Path:
 
 def recorded_demo_settings(work: Path) -> dict | None:
     """The settings the work dir's demos were recorded with (None before any were), with the defaults filled in
-    for settings that were not options yet when they were recorded (velocity actions, random subtasks)."""
+    for settings that were not options yet when they were recorded (velocity actions, random subtasks, one
+    subtask per episode)."""
     settings_file = work / "demos.json"
     if not settings_file.is_file():
         return None
-    return {"action_mode": "joint_velocity", "subtasks": [], **json.loads(settings_file.read_text())}
+    defaults = {"action_mode": "joint_velocity", "subtasks": [], "num_subtasks": 1}
+    return {**defaults, **json.loads(settings_file.read_text())}
 
 
 def demos_action_mode(work: Path) -> str:
@@ -469,10 +483,27 @@ def main(argv: list[str] | None = None) -> int:
         "targets (msci-record-demos --action-mode, lerobot-eval --env.action_mode)",
     )
     parser.add_argument(
+        "--num-subtasks",
+        type=int,
+        choices=(1, len(SUBTASKS)),
+        default=1,
+        help="subtasks an episode asks for (lerobot-eval --env.num_subtasks): one, or the four-subtask chain; "
+        "success is p<this>",
+    )
+    parser.add_argument(
+        "--demo-subtasks",
         "--demo-subtask",
+        nargs="+",
         choices=SUBTASKS,
+        default=(),
+        help="the subtasks every demo does, in this order (msci-record-demos --subtasks); default: a random "
+        "subtask (order) per demo",
+    )
+    parser.add_argument(
+        "--episode-length",
+        type=int,
         default=None,
-        help="the subtask every demo does (msci-record-demos --subtasks); default: a random one per demo",
+        help="evaluation episode steps (default: the task's, 200 for one subtask, 450 for the chain)",
     )
     parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument(
@@ -522,13 +553,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=RESULTS / "learning_curve" / "kitchen_one_subtask.md")
     parser.add_argument("--smoke", action="store_true")
     args = parser.parse_args(argv)
+    if args.demo_subtasks:
+        try:
+            check_subtask_order(args.demo_subtasks, args.num_subtasks)
+        except ValueError as error:
+            parser.error(f"--demo-subtasks: {error}")
     for option in ("steps", "save_every"):
         if len(getattr(args, option)) not in (1, len(args.variants)):
             parser.error(
                 f"--{option.replace('_', '-')}: give one value, or one per variant ({len(args.variants)})"
             )
     budget = (
-        replace(SMOKE, action_mode=args.action_mode, demo_subtask=args.demo_subtask)
+        replace(
+            SMOKE,
+            action_mode=args.action_mode,
+            demo_subtasks=tuple(args.demo_subtasks),
+            num_subtasks=args.num_subtasks,
+            episode_length=args.episode_length or SMOKE.episode_length,
+        )
         if args.smoke
         else Budget(
             args.steps[0],
@@ -541,9 +583,12 @@ def main(argv: list[str] | None = None) -> int:
             device=args.device,
             demo_action_noise=args.demo_action_noise,
             action_mode=args.action_mode,
-            demo_subtask=args.demo_subtask,
+            demo_subtasks=tuple(args.demo_subtasks),
+            num_subtasks=args.num_subtasks,
         )
     )
+    if not args.smoke:
+        budget = replace(budget, episode_length=args.episode_length or TASKS[budget.task].episode_length)
     budgets = {
         name: budget
         if args.smoke
@@ -605,8 +650,11 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
     seeds = sorted({seed for _, seed in points})
     command = command_line(__file__, argv)
     budget = next(iter(budgets.values()))
+    metric = budget.metric
+    task_title = "One-subtask Kitchen" if budget.num_subtasks == 1 else "Four-subtask Kitchen chain"
+    order = " ".join(f"'{name}'" for name in budget.demo_subtasks)
     lines = header_lines(
-        "Learning curves: one-subtask Kitchen, p1 at 1 NFE",
+        f"Learning curves: {task_title[0].lower()}{task_title[1:]}, {metric} at 1 NFE",
         args.smoke,
         command,
         [
@@ -620,11 +668,17 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
             f"{args.train_jobs} training(s) at a time (a checkpoint's minutes include whatever else ran on the "
             "machine meanwhile)",
             f"demos: {demos_kept(args.work_dir / 'demos')} kept of {budget.demo_episodes} scripted-expert episodes "
-            f"requested (`msci-record-demos --num-subtasks 1 --action-noise {budget.demo_action_noise} "
-            f"--action-mode {budget.action_mode}"
-            + (f" --subtasks '{budget.demo_subtask}'" if budget.demo_subtask else "")
+            f"requested (`msci-record-demos --num-subtasks {budget.num_subtasks} --action-noise "
+            f"{budget.demo_action_noise} --action-mode {budget.action_mode}"
+            + (f" --subtasks {order}" if order else "")
             + "`; it keeps the successful ones; every demo does "
-            + (f"the {budget.demo_subtask}" if budget.demo_subtask else "a random one of the four subtasks")
+            + (
+                f"the {' then the '.join(budget.demo_subtasks[: budget.num_subtasks])}"
+                if order
+                else "a random one of the four subtasks"
+                if budget.num_subtasks == 1
+                else f"{budget.num_subtasks} subtasks in a random order"
+            )
             + ")",
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "
             f"--seed {args.eval_seed} + training seed; training seeds {seeds}",
@@ -637,9 +691,9 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
         lines.append(f"| {name} | `{variant.arguments}` — {variant.description} |")
     lines += [
         "",
-        "## Success (p1) per checkpoint",
+        f"## Success ({metric}) per checkpoint",
         "",
-        "| variant | step | minutes (mean over seeds) | p1 per seed | p1 mean |",
+        f"| variant | step | minutes (mean over seeds) | {metric} per seed | {metric} mean |",
         "|---|---|---|---|---|",
     ]
     curves_minutes, curves_steps, raw = {}, {}, {}
@@ -647,15 +701,16 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
         by_step = {}
         for seed in seeds:
             for step, minutes, result in points.get((label, seed), []):
-                by_step.setdefault(step, []).append((minutes, result["p1"], seed, result))
+                by_step.setdefault(step, []).append((minutes, result[metric], seed, result))
         xs_m, xs_s, means, stds = [], [], [], []
         for step in sorted(by_step):
             rows = by_step[step]
-            p1 = [r[1] for r in rows]
+            success = [r[1] for r in rows]
             minutes = statistics.fmean(r[0] for r in rows)
-            mean, std = statistics.fmean(p1), statistics.pstdev(p1) if len(p1) > 1 else 0.0
+            mean = statistics.fmean(success)
+            std = statistics.pstdev(success) if len(success) > 1 else 0.0
             lines.append(
-                f"| {label} | {step} | {minutes:.1f} | {' / '.join(f'{v:.2f}' for v in p1)} | {mean:.2f} |"
+                f"| {label} | {step} | {minutes:.1f} | {' / '.join(f'{v:.2f}' for v in success)} | {mean:.2f} |"
             )
             xs_m.append(minutes), xs_s.append(step), means.append(mean), stds.append(std)
             raw.setdefault(label, {})[step] = [{"seed": r[2], "minutes": r[0], **r[3]} for r in rows]
@@ -663,11 +718,11 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
         curves_steps[label] = (xs_s, means, stds)
     lines += [
         "",
-        "## Time to mastery (minutes of this CPU until the mean p1 over seeds first reaches it)",
+        f"## Time to mastery (minutes of this CPU until the mean {metric} over seeds first reaches it)",
         "",
         "| variant | "
-        + " | ".join(f"p1 ≥ {t}" for t in THRESHOLDS)
-        + f" | p1, mean of the last (up to) {FINAL_POINTS} "
+        + " | ".join(f"{metric} ≥ {t}" for t in THRESHOLDS)
+        + f" | {metric}, mean of the last (up to) {FINAL_POINTS} "
         "checkpoints |",
         "|---|" + "---|" * (len(THRESHOLDS) + 1),
     ]
@@ -685,16 +740,16 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
     line_chart(
         curves_minutes,
         "training wall-clock (min, 2-core CPU)",
-        "p1 at 1 NFE",
-        "One-subtask Kitchen",
+        f"{metric} at 1 NFE",
+        task_title,
         Path(f"{stem}_vs_minutes.png"),
         ylim=(0, 1),
     )
     line_chart(
         curves_steps,
         "training steps",
-        "p1 at 1 NFE",
-        "One-subtask Kitchen",
+        f"{metric} at 1 NFE",
+        task_title,
         Path(f"{stem}_vs_steps.png"),
         ylim=(0, 1),
     )

@@ -595,6 +595,27 @@ def test_learning_curve_smoke_with_joint_targets_and_one_demo_subtask_records_tr
         learning_curve.main(["--smoke", "--variants", "one_obs", "--work-dir", str(work), "--out", str(out)])
 
 
+def test_learning_curve_smoke_on_the_four_subtask_chain_in_a_fixed_order(tmp_path):
+    import learning_curve
+
+    work, out = tmp_path / "work", tmp_path / "chain.md"
+    order = ["microwave", "kettle", "light switch", "slide cabinet"]
+    argv = ["--smoke", "--variants", "one_obs", "--num-subtasks", "4", "--demo-subtasks", *order]
+    assert learning_curve.main([*argv, "--work-dir", str(work), "--out", str(out)]) == 0
+    settings = json.loads((work / "demos.json").read_text())
+    assert settings["num_subtasks"] == 4 and settings["subtasks"] == order
+    assert "microwave: " in (work / "record.log").read_text()
+    result = json.loads((work / "eval" / "one_obs" / "seed0" / "000004" / "eval_result.json").read_text())
+    assert "--env.num_subtasks=4" in result["command"] and {"p1", "p4"} <= result.keys()
+    text = out.read_text()
+    assert "four-subtask Kitchen chain, p4 at 1 NFE" in text and "| p4 per seed |" in text
+    assert "--num-subtasks 4" in text and "the microwave then the kettle then the light switch" in text
+    # An order shorter than the task is refused before anything runs.
+    with pytest.raises(SystemExit):
+        learning_curve.main([*argv[:-1], "--work-dir", str(tmp_path / "short"), "--out", str(out)])
+    assert not (tmp_path / "short").exists()
+
+
 def test_inference_settings_smoke_scores_one_checkpoint_under_each_setting(tmp_path):
     import inference_settings
 
