@@ -84,6 +84,8 @@ class Variant:
 ONE_OBS = ("--policy.n_obs_steps=1",)
 FAST = (*ONE_OBS, "--policy.actions_per_token=2")
 EMA = ("--policy.use_ema_weights=true",)
+# Every frame a training sample: the demos end at the success, which Diffusion Policy's 7 dropped frames held.
+ALL_FRAMES = ("--policy.drop_n_last_frames=0",)
 # make demo's AdamW with the learning rate held at its peak after the warm-up (stock lerobot-train options; a
 # decay to 5e-4 is no decay), so that a checkpoint mid-run is what a shorter run would end with.
 CONSTANT_LR = (
@@ -106,10 +108,21 @@ VARIANTS = {
         ("--policy.min_state_range=0.05",),
         "make demo's settings, state ranges of at least 0.05 (object joints no demo moves are not stretched)",
     ),
-    "demo_all_frames": Variant(
-        ("--policy.drop_n_last_frames=0",),
-        "make demo's settings, every frame a training sample (demos end at the success, which the 7 dropped "
-        "frames held)",
+    "demo_all_frames": Variant(ALL_FRAMES, "make demo's settings, every frame a training sample"),
+    # The methods of the mastery issue's target 4 on make demo's current recipe (every frame).
+    "all_frames_paper": Variant(
+        (*ALL_FRAMES, "--policy.use_aga=true", "--policy.consistency_loss_reduction=sum"),
+        "the paper's method on make demo's network: AGA, L_MC summed over j, every frame",
+    ),
+    "all_frames_shortcut": Variant(
+        (*ALL_FRAMES, "--policy.consistency_schedule=2"),
+        "the Shortcut baseline (2-step targets), every frame",
+    ),
+    "all_frames_flow_matching": Variant(
+        (*ALL_FRAMES, "--policy.training_objective=flow_matching"), "plain flow matching, every frame"
+    ),
+    "all_frames_meanflow": Variant(
+        (*ALL_FRAMES, "--policy.training_objective=meanflow"), "MeanFlow, every frame"
     ),
     "one_obs": Variant(ONE_OBS, "one observation step (no history window to load; what RTC requires)"),
     "one_obs_ema": Variant((*ONE_OBS, *EMA), "one observation step, moving average of the weights"),
@@ -133,6 +146,9 @@ VARIANTS = {
     # LeRobot's own policy with its own defaults (two observation frames, 8 actions of each 16-step chunk, its
     # AdamW preset); lerobot-eval samples it with DDPM's 100 steps.
     "diffusion": Variant((), "LeRobot's diffusion policy, its defaults, U-Net sized to msci", DIFFUSION_SIZE),
+    "diffusion_all_frames": Variant(
+        ALL_FRAMES, "LeRobot's diffusion policy, sized to msci, every frame", DIFFUSION_SIZE
+    ),
 }
 THRESHOLDS = (0.5, 0.8, 0.95)
 DEFAULT_EVAL_SEED = 200_000

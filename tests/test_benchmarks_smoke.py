@@ -640,7 +640,7 @@ def test_every_learning_curve_variant_is_a_valid_lerobot_train_command(tmp_path)
         cmd = learning_curve.train_command(variant, 0, tmp_path / "demos", tmp_path / name, budget)
         config = train_config(cmd[1:])
         assert config.steps == 28, name
-        if name == "diffusion":
+        if variant.base == suites.DIFFUSION_SIZE:
             assert config.policy.type == "diffusion" and list(config.policy.down_dims) == [48, 96, 192]
         else:  # the consistency schedule is spread over the run's steps
             assert config.policy.type == "msci" and config.policy.consistency_schedule_steps == 28, name
