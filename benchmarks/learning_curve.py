@@ -732,6 +732,19 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
             raw.setdefault(label, {})[step] = [{"seed": r[2], "minutes": r[0], **r[3]} for r in rows]
         curves_minutes[label] = (xs_m, means, stds)
         curves_steps[label] = (xs_s, means, stds)
+    if budget.num_subtasks > 1:  # how far along the chain the policies get
+        ks = range(1, budget.num_subtasks + 1)
+        lines += [
+            "",
+            "## Subtasks completed per checkpoint (p_k: episodes completing at least k, mean over seeds)",
+            "",
+            "| variant | step | " + " | ".join(f"p{k}" for k in ks) + " |",
+            "|---|---|" + "---|" * len(ks),
+        ]
+        for label, by_step in raw.items():
+            for step, rows in sorted(by_step.items()):
+                cells = " | ".join(f"{statistics.fmean(r[f'p{k}'] for r in rows):.2f}" for k in ks)
+                lines.append(f"| {label} | {step} | {cells} |")
     lines += [
         "",
         f"## Time to mastery (minutes of this CPU until the mean {metric} over seeds first reaches it)",

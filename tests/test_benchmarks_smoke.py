@@ -609,6 +609,7 @@ def test_learning_curve_smoke_on_the_four_subtask_chain_in_a_fixed_order(tmp_pat
     assert "--env.num_subtasks=4" in result["command"] and {"p1", "p4"} <= result.keys()
     text = out.read_text()
     assert "four-subtask Kitchen chain, p4 at 1 NFE" in text and "| p4 per seed |" in text
+    assert "| variant | step | p1 | p2 | p3 | p4 |" in text and "| one_obs | 4 | " in text
     assert "--num-subtasks 4" in text and "the microwave then the kettle then the light switch" in text
     # An order shorter than the task is refused before anything runs.
     with pytest.raises(SystemExit):
