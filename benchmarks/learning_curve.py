@@ -280,6 +280,7 @@ def train(
             f"{run_dir} was trained by another command than this invocation's; use another "
             f"--work-dir or delete it.\n  run: {' '.join(timing['command'])}\n  now: {' '.join(cmd)}"
         )
+    recover_interrupted_segments(timing, run_dir)
     resume_step = drop_partial_checkpoints(run_dir)
     if resume_step != budget.steps:
         if resume_step is None:
@@ -289,30 +290,50 @@ def train(
             config = run_dir / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
             run_cmd = [str(BIN / "lerobot-train"), f"--config_path={config}", "--resume=true"]
         offset = checkpoint_seconds(timing).get(resume_step, 0.0) if resume_step else 0.0
-        start = time.time()
         log = run_dir.parent / f"seed{seed}.train{len(timing['segments'])}.log"
+        # The segment is on disk before it runs (checkpoints None until it ends), so that a runner killed
+        # before it could record its checkpoints' times leaves enough to recover them.
+        segment = {"start": time.time(), "offset_s": offset, "resume_step": resume_step, "checkpoints": None}
+        timing["segments"].append(segment)
         run_dir.parent.mkdir(parents=True, exist_ok=True)
+        timing_file.write_text(json.dumps(timing, indent=1))
         try:
             run_logged(run_cmd, log, threads)
         finally:
             # Checkpoints written before a failure or an interruption keep their times.
-            written = {
-                step: path / "pretrained_model" / "model.safetensors"
-                for step, path in checkpoints(run_dir).items()
-                if (resume_step is None or step > resume_step) and is_complete_checkpoint(path)
-            }
-            timing["segments"].append(
-                {
-                    "start": start,
-                    "offset_s": offset,
-                    "checkpoints": {
-                        str(step): offset + weights.stat().st_mtime - start
-                        for step, weights in written.items()
-                    },
-                }
-            )
+            segment["checkpoints"] = segment_checkpoint_seconds(run_dir, segment)
             timing_file.write_text(json.dumps(timing, indent=1))
     return checkpoint_seconds(timing)
+
+
+def segment_checkpoint_seconds(run_dir: Path, segment: dict, until: int | None = None) -> dict[str, float]:
+    """Training seconds until each complete checkpoint that a training segment wrote (the steps after its
+    resume step, up to ``until``): its offset plus the weights' write time after the segment's start."""
+    after = segment["resume_step"] or 0
+    return {
+        str(step): segment["offset_s"]
+        + (path / "pretrained_model" / "model.safetensors").stat().st_mtime
+        - segment["start"]
+        for step, path in sorted(checkpoints(run_dir).items())
+        if after < step and (until is None or step <= until) and is_complete_checkpoint(path)
+    }
+
+
+def recover_interrupted_segments(timing: dict, run_dir: Path) -> None:
+    """Fill in the checkpoint times of segments whose runner was killed before it recorded them."""
+    segments = timing["segments"]
+    for i, segment in enumerate(segments):
+        if segment["checkpoints"] is not None:
+            continue
+        later = segments[i + 1] if i + 1 < len(segments) else None
+        if (
+            later is not None and later["resume_step"] is None
+        ):  # restarted from scratch: its checkpoints are gone
+            segment["checkpoints"] = {}
+        else:
+            segment["checkpoints"] = segment_checkpoint_seconds(
+                run_dir, segment, later["resume_step"] if later else None
+            )
 
 
 def checkpoint_seconds(timing: dict) -> dict[int, float]:

@@ -730,6 +730,42 @@ def test_learning_curve_drops_partial_checkpoints(tmp_path):
     assert (run / "checkpoints" / "last").resolve().name == "000002"
 
 
+def test_learning_curve_recovers_the_times_of_a_killed_runners_checkpoints(tmp_path):
+    import learning_curve
+    import torch
+    from safetensors.torch import save_file
+
+    run = tmp_path / "run"
+    for step in (2, 4, 6):
+        checkpoint = run / "checkpoints" / f"{step:06d}"
+        for name in learning_curve.CHECKPOINT_FILES:
+            (checkpoint / name).parent.mkdir(parents=True, exist_ok=True)
+            (checkpoint / name).write_text("{}")
+        weights = checkpoint / "pretrained_model" / "model.safetensors"
+        save_file({"w": torch.zeros(3)}, str(weights))
+        os.utime(weights, (1000.0 + step, 1000.0 + step))
+    # Segment 0 trained steps 2 and 4 from scratch and was killed; segment 1 resumed at 4, wrote 6, was killed too.
+    timing = {
+        "segments": [
+            {"start": 1000.0, "offset_s": 0.0, "resume_step": None, "checkpoints": None},
+            {"start": 1005.0, "offset_s": 4.0, "resume_step": 4, "checkpoints": None},
+        ]
+    }
+    learning_curve.recover_interrupted_segments(timing, run)
+    assert timing["segments"][0]["checkpoints"] == {"2": 2.0, "4": 4.0}
+    assert timing["segments"][1]["checkpoints"] == {"6": 5.0}
+    assert learning_curve.checkpoint_seconds(timing) == {2: 2.0, 4: 4.0, 6: 5.0}
+    # A killed segment followed by a restart from scratch wrote nothing that is left.
+    timing = {
+        "segments": [
+            {"start": 1000.0, "offset_s": 0.0, "resume_step": None, "checkpoints": None},
+            {"start": 1005.0, "offset_s": 0.0, "resume_step": None, "checkpoints": {"2": 1.0}},
+        ]
+    }
+    learning_curve.recover_interrupted_segments(timing, run)
+    assert timing["segments"][0]["checkpoints"] == {}
+
+
 def test_training_throughput_smoke_times_the_loop_the_loader_and_the_step(tmp_path, state_image_dataset):
     import training_throughput
 
