@@ -706,23 +706,29 @@ def test_learning_curve_stops_at_the_first_failed_training(tmp_path, monkeypatch
     assert started == [0]
 
 
-def test_learning_curve_drops_partial_checkpoints(tmp_path):
+def write_checkpoints(run: Path, steps: tuple[int, ...], with_weights: tuple[int, ...]) -> None:
+    """lerobot-train checkpoint folders holding every file it writes, with readable weights at ``with_weights``
+    (the weights' write time at 1000 s + the step)."""
     import learning_curve
+    import torch
+    from safetensors.torch import save_file
 
-    run = tmp_path / "run"
-    for step in (2, 4, 6):
+    for step in steps:
         checkpoint = run / "checkpoints" / f"{step:06d}"
         for name in learning_curve.CHECKPOINT_FILES:
             (checkpoint / name).parent.mkdir(parents=True, exist_ok=True)
             (checkpoint / name).write_text("{}")
-    import torch
-    from safetensors.torch import save_file
+        if step in with_weights:
+            weights = checkpoint / "pretrained_model" / "model.safetensors"
+            save_file({"w": torch.zeros(3)}, str(weights))
+            os.utime(weights, (1000.0 + step, 1000.0 + step))
 
-    for step in (2, 4):
-        save_file(
-            {"w": torch.zeros(3)},
-            str(run / "checkpoints" / f"{step:06d}" / "pretrained_model" / "model.safetensors"),
-        )
+
+def test_learning_curve_drops_partial_checkpoints(tmp_path):
+    import learning_curve
+
+    run = tmp_path / "run"
+    write_checkpoints(run, (2, 4, 6), with_weights=(2, 4))
     (run / "checkpoints" / "000004" / "training_state" / "optimizer_state.safetensors").unlink()  # cut off
     (run / "checkpoints" / "last").symlink_to("000006")
     assert learning_curve.drop_partial_checkpoints(run) == 2
@@ -732,18 +738,9 @@ def test_learning_curve_drops_partial_checkpoints(tmp_path):
 
 def test_learning_curve_recovers_the_times_of_a_killed_runners_checkpoints(tmp_path):
     import learning_curve
-    import torch
-    from safetensors.torch import save_file
 
     run = tmp_path / "run"
-    for step in (2, 4, 6):
-        checkpoint = run / "checkpoints" / f"{step:06d}"
-        for name in learning_curve.CHECKPOINT_FILES:
-            (checkpoint / name).parent.mkdir(parents=True, exist_ok=True)
-            (checkpoint / name).write_text("{}")
-        weights = checkpoint / "pretrained_model" / "model.safetensors"
-        save_file({"w": torch.zeros(3)}, str(weights))
-        os.utime(weights, (1000.0 + step, 1000.0 + step))
+    write_checkpoints(run, (2, 4, 6), with_weights=(2, 4, 6))
     # Segment 0 trained steps 2 and 4 from scratch and was killed; segment 1 resumed at 4, wrote 6, was killed too.
     timing = {
         "segments": [
