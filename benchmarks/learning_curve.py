@@ -326,14 +326,12 @@ def recover_interrupted_segments(timing: dict, run_dir: Path) -> None:
         if segment["checkpoints"] is not None:
             continue
         later = segments[i + 1] if i + 1 < len(segments) else None
-        if (
-            later is not None and later["resume_step"] is None
-        ):  # restarted from scratch: its checkpoints are gone
+        if later is None:
+            segment["checkpoints"] = segment_checkpoint_seconds(run_dir, segment)
+        elif later["resume_step"] is None:  # restarted from scratch: its checkpoints are gone
             segment["checkpoints"] = {}
         else:
-            segment["checkpoints"] = segment_checkpoint_seconds(
-                run_dir, segment, later["resume_step"] if later else None
-            )
+            segment["checkpoints"] = segment_checkpoint_seconds(run_dir, segment, later["resume_step"])
 
 
 def checkpoint_seconds(timing: dict) -> dict[int, float]:
