@@ -32,15 +32,14 @@ from msci_bench.overrides import policy_config
 from msci_bench.results import command_line, header_lines, line_chart, write_results
 from msci_bench.runs import BIN, run_logged
 from msci_bench.suites import DIFFUSION_SIZE
-from msci_bench.tasks import KITCHEN_ENV_ARGS, TASKS, task_metrics
+from msci_bench.tasks import KITCHEN_ENV_ARGS, KITCHEN_SUBTASKS, TASKS, task_metrics
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
-from lerobot_policy_msci.envs.kitchen import ACTION_MODES, SUBTASKS, check_subtask_order
+from lerobot_policy_msci.envs.kitchen import ACTION_MODES, DEFAULT_ACTION_MODE, SUBTASKS, check_subtask_order
 
 RESULTS = Path(__file__).parent / "results"
-TASK = "kitchen_one_subtask"  # the default task (--num-subtasks 1); the chain is "kitchen"
 # `make demo`'s lerobot-train settings (examples/demo.sh) until 2026-12-19, the base of every variant, so that the
 # results measured on them still reproduce; make demo now trains as `demo_all_frames` (tested).
 DEMO_TRAIN_ARGS = (
@@ -109,6 +108,9 @@ VARIANTS = {
         "make demo's settings, state ranges of at least 0.05 (object joints no demo moves are not stretched)",
     ),
     "demo_all_frames": Variant(ALL_FRAMES, "make demo's settings, every frame a training sample"),
+    "demo_all_frames_ema": Variant(
+        (*ALL_FRAMES, *EMA), "make demo's settings, every frame, moving average of the weights"
+    ),
     # The methods of the mastery issue's target 4 on make demo's current recipe (every frame).
     "all_frames_paper": Variant(
         (*ALL_FRAMES, "--policy.use_aga=true", "--policy.consistency_loss_reduction=sum"),
@@ -169,13 +171,14 @@ class Budget:
     episode_length: int = 200
     device: str = "cpu"  # where lerobot-train and lerobot-eval run
     demo_action_noise: float = 0.0  # msci-record-demos --action-noise (DART)
-    action_mode: str = "joint_velocity"  # the demos' and the env's --action-mode
+    action_mode: str = DEFAULT_ACTION_MODE  # the demos' and the env's --action-mode
     demo_subtasks: tuple[str, ...] = ()  # msci-record-demos --subtasks, the expert's order (none: random)
     num_subtasks: int = 1  # subtasks an episode asks for: 1 or the four-subtask chain
 
     @property
     def task(self) -> str:
-        return TASK if self.num_subtasks == 1 else "kitchen"
+        """The benchmark task whose episodes ask for ``num_subtasks`` subtasks."""
+        return next(name for name, count in KITCHEN_SUBTASKS.items() if count == self.num_subtasks)
 
     @property
     def metric(self) -> str:
@@ -375,7 +378,7 @@ def evaluate(
         f"--eval.batch_size={budget.eval_batch_size}",
         f"--policy.device={budget.device}",
         # Named only when not the default, so that evaluations cached before the option existed are reused.
-        *([f"--env.action_mode={budget.action_mode}"] if budget.action_mode != "joint_velocity" else []),
+        *([f"--env.action_mode={budget.action_mode}"] if budget.action_mode != DEFAULT_ACTION_MODE else []),
         *policy_args,
         f"--seed={eval_seed}",
         f"--output_dir={out_dir}",
@@ -456,13 +459,13 @@ def recorded_demo_settings(work: Path) -> dict | None:
     settings_file = work / "demos.json"
     if not settings_file.is_file():
         return None
-    defaults = {"action_mode": "joint_velocity", "subtasks": [], "num_subtasks": 1}
+    defaults = {"action_mode": DEFAULT_ACTION_MODE, "subtasks": [], "num_subtasks": 1}
     return {**defaults, **json.loads(settings_file.read_text())}
 
 
 def demos_action_mode(work: Path) -> str:
     """The action mode the work dir's demos were recorded in (velocity if none were recorded yet)."""
-    return (recorded_demo_settings(work) or {}).get("action_mode", "joint_velocity")
+    return (recorded_demo_settings(work) or {}).get("action_mode", DEFAULT_ACTION_MODE)
 
 
 def eval_folder(eval_seed: int) -> str:
@@ -513,7 +516,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--action-mode",
         choices=ACTION_MODES,
-        default="joint_velocity",
+        default=DEFAULT_ACTION_MODE,
         help="what the demos record and the policy commands: the env's velocity actions or the servos' joint "
         "targets (msci-record-demos --action-mode, lerobot-eval --env.action_mode)",
     )

@@ -51,6 +51,7 @@ from tqdm import tqdm
 
 from lerobot_policy_msci import MsciPolicy
 from lerobot_policy_msci.envs.configs import MsciKitchenEnvConfig
+from lerobot_policy_msci.envs.kitchen import DEFAULT_ACTION_MODE
 
 OUT = Path(__file__).parent / "results" / "rtc_kitchen" / "rtc_kitchen.md"
 DELAYS = (0, 1, 3, 6)
@@ -269,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     # LeRobot's queue warns whenever fewer actions were executed during a chunk's generation than its delay:
     # at every episode start, and whenever the queue ran dry (counted here as ticks with no new command).
     logging.getLogger("lerobot.policies.rtc.action_queue").setLevel(logging.ERROR)
-    episode_length = TASKS[learning_curve.TASK].episode_length
+    episode_length = TASKS["kitchen_one_subtask"].episode_length
     if args.smoke:
         learning_curve.main(
             ["--smoke", "--train-only", "--variants", args.variant, "--seeds", *map(str, args.seeds)]
@@ -279,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         episode_length = learning_curve.SMOKE.episode_length
 
     action_mode = learning_curve.demos_action_mode(args.work_dir)
-    if action_mode != "joint_velocity":
+    if action_mode != DEFAULT_ACTION_MODE:
         raise SystemExit(
             f"{args.work_dir} holds {action_mode} demos; this benchmark runs velocity-action policies only"
         )

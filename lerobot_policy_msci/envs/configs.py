@@ -9,7 +9,7 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from . import KITCHEN_GYM_ID, TACTILE_PLACE_GYM_ID
-from .kitchen import ACTION_MODES, SUBTASKS
+from .kitchen import ACTION_MODES, DEFAULT_ACTION_MODE, SUBTASKS
 
 
 @EnvConfig.register_subclass("msci_kitchen")
@@ -39,7 +39,7 @@ class MsciKitchenEnvConfig(EnvConfig):
     num_subtasks: int = len(SUBTASKS)
     render_width: int = 224
     render_height: int = 224
-    action_mode: str = "joint_velocity"
+    action_mode: str = DEFAULT_ACTION_MODE
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(9,)),

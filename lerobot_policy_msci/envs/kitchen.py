@@ -38,6 +38,7 @@ TASK_DESCRIPTION = "open the microwave, move the kettle, turn on the light and o
 ROBOT_QPOS = slice(0, 9)
 OBJECT_QPOS = slice(18, 39)
 ACTION_MODES = ("joint_velocity", "joint_position")
+DEFAULT_ACTION_MODE = ACTION_MODES[0]  # what make demo and every benchmark record and command
 
 
 def check_action_mode(action_mode: str) -> str:
@@ -89,7 +90,7 @@ class MsciKitchenEnv(gym.Env):
         render_height: int = 224,
         render_mode: str = "rgb_array",
         num_subtasks: int = len(SUBTASKS),
-        action_mode: str = "joint_velocity",
+        action_mode: str = DEFAULT_ACTION_MODE,
     ):
         """The episode length is the TimeLimit that ``gym.make("msci/Kitchen-v0", max_episode_steps=...)``
         puts around this env (450 by default)."""

@@ -22,7 +22,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .kitchen import ACTION_MODES, SUBTASKS, TASK_DESCRIPTION, check_action_mode, check_subtask_order
+from .kitchen import (
+    ACTION_MODES,
+    DEFAULT_ACTION_MODE,
+    SUBTASKS,
+    TASK_DESCRIPTION,
+    check_action_mode,
+    check_subtask_order,
+)
 
 
 @dataclass
@@ -56,14 +63,14 @@ KITCHEN_OBSERVATION_FEATURES = {
 }
 
 
-def kitchen_features(action_mode: str = "joint_velocity") -> dict:
+def kitchen_features(action_mode: str = DEFAULT_ACTION_MODE) -> dict:
     """The dataset features of Franka Kitchen demos whose actions are in ``action_mode``."""
     check_action_mode(action_mode)
     action = {"dtype": "float32", "shape": (9,), "names": [f"{action_mode}_{i}" for i in range(9)]}
     return {**KITCHEN_OBSERVATION_FEATURES, "action": action}
 
 
-def create_kitchen_dataset(repo_id: str, root: Path | str | None, action_mode: str = "joint_velocity"):
+def create_kitchen_dataset(repo_id: str, root: Path | str | None, action_mode: str = DEFAULT_ACTION_MODE):
     """An empty LeRobotDataset of Franka Kitchen's features (12 fps, state only)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -132,7 +139,7 @@ def record_kitchen(
     start_noise_rad: float = 0.03,
     num_subtasks: int = len(SUBTASKS),
     action_noise: float = 0.0,
-    action_mode: str = "joint_velocity",
+    action_mode: str = DEFAULT_ACTION_MODE,
     subtasks: Sequence[str] | None = None,
 ) -> RecordingSummary:
     """Kitchen demos; ``subtasks`` fixes the expert's order (see ``run_kitchen_expert``)."""
@@ -369,7 +376,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--action-mode",
         choices=ACTION_MODES,
-        default="joint_velocity",
+        default=DEFAULT_ACTION_MODE,
         help="kitchen only: the actions recorded and executed (evaluate with the same --env.action_mode)",
     )
     parser.add_argument(
