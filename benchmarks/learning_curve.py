@@ -108,6 +108,10 @@ VARIANTS = {
         "make demo's settings, state ranges of at least 0.05 (object joints no demo moves are not stretched)",
     ),
     "demo_all_frames": Variant(ALL_FRAMES, "make demo's settings, every frame a training sample"),
+    "demo_all_frames_state_range": Variant(
+        (*ALL_FRAMES, "--policy.min_state_range=0.05"),
+        "make demo's settings, every frame, state ranges of at least 0.05",
+    ),
     "demo_all_frames_ema": Variant(
         (*ALL_FRAMES, *EMA), "make demo's settings, every frame, moving average of the weights"
     ),
