@@ -13,7 +13,7 @@
 #   STEPS=500 EVAL_EPISODES=10 bash examples/demo.sh   # a quicker, weaker run
 #   TRAIN_ARGS="--policy.use_aga=true" bash examples/demo.sh   # extra lerobot-train arguments
 #   DEMO_SUBTASKS=random bash examples/demo.sh   # a random subtask per demo
-#   (also DEMO_EPISODES, DROP_N_LAST_FRAMES, N_ACTION_STEPS, LATENCY_CHUNKS, OUT)
+#   (also DEMO_EPISODES, DROP_N_LAST_FRAMES, MIN_STATE_RANGE, N_ACTION_STEPS, LATENCY_CHUNKS, OUT)
 set -euo pipefail
 
 OUT=${OUT:-outputs/demo}
@@ -29,6 +29,10 @@ DEMO_SUBTASKS=${DEMO_SUBTASKS:-$([ "$NUM_SUBTASKS" = 1 ] && echo "slide cabinet"
 # training samples (0 frames dropped). One-subtask random demos score higher with Diffusion Policy's 7 last frames
 # dropped (100/150 against 81/150 on the same episodes). Both: docs/findings.md, 2026-12-20.
 DROP_N_LAST_FRAMES=${DROP_N_LAST_FRAMES:-$([ "$NUM_SUBTASKS$DEMO_SUBTASKS" = 1random ] && echo 7 || echo 0)}
+# Slide-cabinet demos move 4 of the 21 object joints: LeRobot's min-max ranges would stretch the other joints'
+# observation noise over [-1, 1]. Ranges of at least 0.05 score 0.97 against 0.91 on the same episodes
+# (docs/findings.md, 2026-12-20, evening); random-subtask demos did not gain (2026-12-19).
+MIN_STATE_RANGE=${MIN_STATE_RANGE:-$([ "$NUM_SUBTASKS" = 1 ] && [ "$DEMO_SUBTASKS" != random ] && echo 0.05 || echo 0)}
 # One-step chunks are cheap, so the policy replans at every control step (measured: docs/findings.md).
 N_ACTION_STEPS=${N_ACTION_STEPS:-1}
 LATENCY_CHUNKS=${LATENCY_CHUNKS:-100}
@@ -51,7 +55,7 @@ if [ ! -f "$DEMOS/meta/info.json" ]; then
     --root "$DEMOS" --repo-id local/msci_kitchen_demo
 fi
 
-say "2/4 training msci for $STEPS steps with lerobot-train (the last $DROP_N_LAST_FRAMES frames of each demo dropped)"
+say "2/4 training msci for $STEPS steps with lerobot-train (the last $DROP_N_LAST_FRAMES frames of each demo dropped, state ranges of at least $MIN_STATE_RANGE)"
 rm -rf "$OUT/train"
 lerobot-train \
   --dataset.repo_id=local/msci_kitchen_demo --dataset.root="$DEMOS" \
@@ -59,7 +63,7 @@ lerobot-train \
   --policy.hidden_dim=128 --policy.num_heads=4 --policy.obs_token_dim=128 --policy.fusion_num_layers=1 \
   --policy.use_aga=false --policy.consistency_loss_reduction=mean \
   --policy.optimizer_lr=5e-4 --policy.scheduler_warmup_steps=200 --policy.n_action_steps="$N_ACTION_STEPS" \
-  --policy.drop_n_last_frames="$DROP_N_LAST_FRAMES" \
+  --policy.drop_n_last_frames="$DROP_N_LAST_FRAMES" --policy.min_state_range="$MIN_STATE_RANGE" \
   --policy.consistency_schedule_steps="$STEPS" --steps="$STEPS" --batch_size=64 \
   --num_workers=1 --save_freq="$STEPS" --log_freq=200 --wandb.enable=false \
   --output_dir="$OUT/train" $TRAIN_ARGS

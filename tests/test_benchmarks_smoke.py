@@ -680,12 +680,13 @@ def test_make_demo_trains_with_the_learning_curve_variants_that_measure_it(tmp_p
         variant = learning_curve.VARIANTS[name]
         return {*variant.base, *variant.train_args, "--policy.consistency_schedule_steps=2800"}
 
-    # The default (slide-cabinet demos, every frame) is demo_all_frames; random one-subtask demos keep Diffusion
-    # Policy's 7 dropped frames, the `demo` variant.
-    assert make_demo_train_args(tmp_path) == variant_args("demo_all_frames")
+    # The default (slide-cabinet demos, every frame, widened state ranges) is demo_all_frames_state_range; random
+    # one-subtask demos keep Diffusion Policy's 7 dropped frames and LeRobot's ranges, the `demo` variant.
+    assert make_demo_train_args(tmp_path) == variant_args("demo_all_frames_state_range")
     assert make_demo_train_args(tmp_path, DEMO_SUBTASKS="random") == {
         *variant_args("demo"),
         "--policy.drop_n_last_frames=7",
+        "--policy.min_state_range=0",
     }
 
 
