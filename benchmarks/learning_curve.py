@@ -41,7 +41,7 @@ from lerobot_policy_msci.envs.kitchen import ACTION_MODES, DEFAULT_ACTION_MODE, 
 
 RESULTS = Path(__file__).parent / "results"
 # `make demo`'s lerobot-train settings (examples/demo.sh) until 2026-12-19, the base of every variant, so that the
-# results measured on them still reproduce; make demo now trains as `demo_all_frames` (tested).
+# results measured on them still reproduce; make demo now trains as `demo_all_frames_state_range` (tested).
 DEMO_TRAIN_ARGS = (
     "--policy.type=msci",
     "--policy.hidden_dim=128",
@@ -85,6 +85,8 @@ FAST = (*ONE_OBS, "--policy.actions_per_token=2")
 EMA = ("--policy.use_ema_weights=true",)
 # Every frame a training sample: the demos end at the success, which Diffusion Policy's 7 dropped frames held.
 ALL_FRAMES = ("--policy.drop_n_last_frames=0",)
+# Min-max state ranges of at least 0.05: object joints no demo moves are not stretched to full-scale noise.
+STATE_RANGE = ("--policy.min_state_range=0.05",)
 # make demo's AdamW with the learning rate held at its peak after the warm-up (stock lerobot-train options; a
 # decay to 5e-4 is no decay), so that a checkpoint mid-run is what a shorter run would end with.
 CONSTANT_LR = (
@@ -104,12 +106,12 @@ VARIANTS = {
     "demo": Variant((), "make demo's settings"),
     "demo_ema": Variant(EMA, "make demo's settings, moving average of the weights"),
     "demo_state_range": Variant(
-        ("--policy.min_state_range=0.05",),
+        STATE_RANGE,
         "make demo's settings, state ranges of at least 0.05 (object joints no demo moves are not stretched)",
     ),
     "demo_all_frames": Variant(ALL_FRAMES, "make demo's settings, every frame a training sample"),
     "demo_all_frames_state_range": Variant(
-        (*ALL_FRAMES, "--policy.min_state_range=0.05"),
+        (*ALL_FRAMES, *STATE_RANGE),
         "make demo's settings, every frame, state ranges of at least 0.05",
     ),
     "demo_all_frames_ema": Variant(
