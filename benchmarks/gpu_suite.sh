@@ -63,13 +63,13 @@ export MUJOCO_GL=egl HF_HUB_OFFLINE=1 PYTHONUNBUFFERED=1
 if [ "${1:-}" = "--smoke" ]; then
   args=(--smoke --train-jobs 2)
 else
-  # Three seeds trained side by side on the one GPU. LeRobot's loader (about 6 ms a sample with one observation
-  # step, 13 with two) is what limits a step there, so each training gets 4 of the 16 cores for its workers;
-  # then the 15 evaluations (4 checkpoints a seed, and the last one's online weights) run at once.
+  # make demo's recipe (slide-cabinet demos), three seeds trained side by side on the one GPU. LeRobot's loader
+  # (about 6 ms a sample with one observation step, 13 with two) is what limits a step there, so each training gets
+  # 4 of the 16 cores for its workers; then the 12 evaluations (4 checkpoints a seed) run at once.
   args=(
-    --variants one_obs_ema_const --seeds 0 1 2 --steps 2800 --save-every 280
-    --eval-steps 1400 2240 2520 2800 --eval-seed 300000 --device cuda --train-jobs 3 --num-workers 4
-    --online-at 2800 --threads 1 --eval-jobs 15 "$@"
+    --variants demo_all_frames_state_range --demo-subtask 'slide cabinet' --demo-episodes 80 --seeds 0 1 2
+    --steps 2800 --save-every 280 --eval-steps 1400 2240 2520 2800 --eval-seed 1700000 --device cuda
+    --train-jobs 3 --num-workers 4 --threads 1 --eval-jobs 12 "$@"
   )
 fi
 "$py" learning_curve.py "${args[@]}" --work-dir "$work" --out "$out/kitchen_learning_curve.md" \

@@ -87,6 +87,8 @@ EMA = ("--policy.use_ema_weights=true",)
 ALL_FRAMES = ("--policy.drop_n_last_frames=0",)
 # Min-max state ranges of at least 0.05: object joints no demo moves are not stretched to full-scale noise.
 STATE_RANGE = ("--policy.min_state_range=0.05",)
+# What make demo adds to DEMO_TRAIN_ARGS for its slide-cabinet demos (examples/demo.sh).
+RECIPE = (*ALL_FRAMES, *STATE_RANGE)
 # make demo's AdamW with the learning rate held at its peak after the warm-up (stock lerobot-train options; a
 # decay to 5e-4 is no decay), so that a checkpoint mid-run is what a shorter run would end with.
 CONSTANT_LR = (
@@ -111,26 +113,26 @@ VARIANTS = {
     ),
     "demo_all_frames": Variant(ALL_FRAMES, "make demo's settings, every frame a training sample"),
     "demo_all_frames_state_range": Variant(
-        (*ALL_FRAMES, *STATE_RANGE),
+        RECIPE,
         "make demo's settings, every frame, state ranges of at least 0.05",
     ),
     "demo_all_frames_ema": Variant(
         (*ALL_FRAMES, *EMA), "make demo's settings, every frame, moving average of the weights"
     ),
-    # The methods of the mastery issue's target 4 on make demo's current recipe (every frame).
-    "all_frames_paper": Variant(
-        (*ALL_FRAMES, "--policy.use_aga=true", "--policy.consistency_loss_reduction=sum"),
-        "the paper's method on make demo's network: AGA, L_MC summed over j, every frame",
+    # The methods of the mastery issue's target 4 on make demo's current recipe (every frame, widened state ranges).
+    "recipe_paper": Variant(
+        (*RECIPE, "--policy.use_aga=true", "--policy.consistency_loss_reduction=sum"),
+        "the paper's method on make demo's network and recipe: AGA, L_MC summed over j",
     ),
-    "all_frames_shortcut": Variant(
-        (*ALL_FRAMES, "--policy.consistency_schedule=2"),
-        "the Shortcut baseline (2-step targets), every frame",
+    "recipe_shortcut": Variant(
+        (*RECIPE, "--policy.consistency_schedule=2"),
+        "the Shortcut baseline (2-step targets), make demo's recipe",
     ),
-    "all_frames_flow_matching": Variant(
-        (*ALL_FRAMES, "--policy.training_objective=flow_matching"), "plain flow matching, every frame"
+    "recipe_flow_matching": Variant(
+        (*RECIPE, "--policy.training_objective=flow_matching"), "plain flow matching, make demo's recipe"
     ),
-    "all_frames_meanflow": Variant(
-        (*ALL_FRAMES, "--policy.training_objective=meanflow"), "MeanFlow, every frame"
+    "recipe_meanflow": Variant(
+        (*RECIPE, "--policy.training_objective=meanflow"), "MeanFlow, make demo's recipe"
     ),
     "one_obs": Variant(ONE_OBS, "one observation step (no history window to load; what RTC requires)"),
     "one_obs_ema": Variant((*ONE_OBS, *EMA), "one observation step, moving average of the weights"),
@@ -154,6 +156,7 @@ VARIANTS = {
     # LeRobot's own policy with its own defaults (two observation frames, 8 actions of each 16-step chunk, its
     # AdamW preset); lerobot-eval samples it with DDPM's 100 steps.
     "diffusion": Variant((), "LeRobot's diffusion policy, its defaults, U-Net sized to msci", DIFFUSION_SIZE),
+    # Target 4's diffusion: make demo's recipe but the widened state ranges, which LeRobot's normalizer lacks.
     "diffusion_all_frames": Variant(
         ALL_FRAMES, "LeRobot's diffusion policy, sized to msci, every frame", DIFFUSION_SIZE
     ),
@@ -485,9 +488,10 @@ def demos_kept(root: Path) -> int:
     return json.loads((root / "meta" / "info.json").read_text())["total_episodes"]
 
 
-def time_to(points: list[tuple[float, float]], threshold: float) -> float | None:
-    """Minutes of the first point whose success reaches ``threshold``; None if none does."""
-    return next((minutes for minutes, success in points if success >= threshold), None)
+def time_to(points: list[tuple[float, int, float]], threshold: float) -> tuple[float, int] | None:
+    """Minutes and step of the first (minutes, step, success) point whose success reaches ``threshold``; None
+    if none does."""
+    return next(((minutes, step) for minutes, step, success in points if success >= threshold), None)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -649,7 +653,8 @@ def main(argv: list[str] | None = None) -> int:
         name, seed = run
         return train(name, VARIANTS[name], seed, demos, args.work_dir, budgets[name], args.threads)
 
-    trainings = [(name, seed) for name in args.variants for seed in args.seeds]
+    # Seed by seed: with --train-jobs equal to the number of variants, a seed's variants share the machine alike.
+    trainings = [(name, seed) for seed in args.seeds for name in args.variants]
     with ThreadPoolExecutor(args.train_jobs) as pool, tqdm(total=len(trainings), desc="lerobot-train") as bar:
         futures = {pool.submit(train_run, run): run for run in trainings}
         for future in futures:
@@ -775,7 +780,8 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
                 lines.append(f"| {label} | {step} | {cells} |")
     lines += [
         "",
-        f"## Time to mastery (minutes of this CPU until the mean {metric} over seeds first reaches it)",
+        f"## Time to mastery (minutes of this CPU, and the step, until the mean {metric} over seeds first reaches "
+        "it)",
         "",
         "| variant | "
         + " | ".join(f"{metric} ≥ {t}" for t in THRESHOLDS)
@@ -786,10 +792,14 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
     for label in labels:
         xs, means, _ = curves_minutes[label]
         budget_minutes = max(xs) if xs else 0.0
-        cells = [time_to(list(zip(xs, means, strict=True)), t) for t in THRESHOLDS]
+        curve = list(zip(xs, curves_steps[label][0], means, strict=True))
+        cells = [time_to(curve, t) for t in THRESHOLDS]
         lines.append(
             f"| {label} | "
-            + " | ".join(f"{c:.1f}" if c is not None else f"not within {budget_minutes:.0f}" for c in cells)
+            + " | ".join(
+                f"{c[0]:.1f} (step {c[1]})" if c is not None else f"not within {budget_minutes:.0f}"
+                for c in cells
+            )
             + f" | {statistics.fmean(means[-FINAL_POINTS:]):.2f} |"
         )
     stem = args.out.with_suffix("")

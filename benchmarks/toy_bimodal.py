@@ -2,10 +2,13 @@
 
 Every action chunk is +0.8 or −0.8 (a coin flip, independent of the observation), so a policy that
 averages the two modes fails. A sample counts as a hit when every action of the chunk is within 0.2
-of a mode. Plain flow matching sampled in one step lands between the modes; the shortcut models
-should not. This isolates the generative part of the method from any environment.
+of a mode. The distribution metric is the Wasserstein-1 distance between the samples' chunk means and
+the target's two modes at their weights: 0 when both modes are kept, 1/2 each; 0.8 for a policy that
+keeps only one mode or lands between them. Plain flow matching sampled in one step lands between the
+modes; the shortcut models should not. This isolates the generative part of the method from any
+environment. The loss of the last tenth of training against the tenth before shows whether it plateaued.
 
-    python benchmarks/toy_bimodal.py             # 3 seeds x 2000 steps, writes benchmarks/results/toy_bimodal/
+    python benchmarks/toy_bimodal.py             # 5 seeds x 6000 steps, writes benchmarks/results/toy_bimodal/
     python benchmarks/toy_bimodal.py --smoke     # seconds; what the test suite runs
 """
 
@@ -35,6 +38,7 @@ METHODS = {
     "msci (AGA, k 4-8-2)": {},
     "msci without AGA (k 4-8-2)": {"use_aga": False},
     "shortcut (k 2, no AGA)": {"use_aga": False, "consistency_schedule": "2"},
+    "flow matching": {"use_aga": False, "training_objective": "flow_matching"},
 }
 
 
@@ -59,13 +63,24 @@ def toy_batch(batch_size: int) -> dict:
     return {"observation.state": torch.randn(batch_size, 1, 2), "action": actions}
 
 
+def two_mode_w1(chunk_means: torch.Tensor) -> float:
+    """Wasserstein-1 distance between the 1-D sample ``chunk_means`` and the target: -MODE and +MODE with
+    weight 1/2 each (its quantile function is -MODE below 1/2, +MODE above)."""
+    n = chunk_means.numel()
+    levels = (torch.arange(n, dtype=torch.float64) + 0.5) / n
+    target = torch.where(levels < 0.5, -MODE, MODE)
+    return (chunk_means.flatten().double().sort().values - target).abs().mean().item()
+
+
 def train_and_score(overrides: dict, seed: int, steps: int, batch_size: int, n_samples: int) -> dict:
     torch.manual_seed(seed)
     policy = make_policy(steps, overrides).train()
     optimizer = torch.optim.AdamW(policy.get_optim_params(), lr=1e-3)
+    losses = []
     start = time.perf_counter()
     for _ in range(steps):
-        loss, _ = policy.forward(toy_batch(batch_size))
+        loss, info = policy.forward(toy_batch(batch_size))
+        losses.append(info["loss_fm"])
         loss.backward()
         torch.nn.utils.clip_grad_norm_(policy.parameters(), 10.0)
         optimizer.step()
@@ -77,9 +92,16 @@ def train_and_score(overrides: dict, seed: int, steps: int, batch_size: int, n_s
         policy.config.num_inference_steps = nfe
         actions = policy.predict_action_chunk({"observation.state": torch.randn(n_samples, 1, 2)})
         hit = ((actions.abs() - MODE).abs() < TOLERANCE).all(dim=(1, 2)).float().mean().item()
-        positive = (actions.mean(dim=(1, 2)) > 0).float().mean().item()
-        scores[nfe] = {"hit_rate": hit, "positive_fraction": positive}
-    return {"train_s": train_s, "scores": scores}
+        chunk_means = actions.mean(dim=(1, 2))
+        positive = (chunk_means > 0).float().mean().item()
+        scores[nfe] = {"hit_rate": hit, "positive_fraction": positive, "w1": two_mode_w1(chunk_means)}
+    tenth = max(1, steps // 10)
+    return {
+        "train_s": train_s,
+        "scores": scores,
+        "loss_fm_last_tenth": statistics.fmean(losses[-tenth:]),
+        "loss_fm_tenth_before": statistics.fmean(losses[-2 * tenth : -tenth] or losses),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -87,8 +109,8 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--smoke", action="store_true", help="a tiny run that finishes in seconds")
-    parser.add_argument("--steps", type=int, default=2000)
-    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=6000)
+    parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--samples", type=int, default=500)
     parser.add_argument(
@@ -106,11 +128,24 @@ def main(argv: list[str] | None = None) -> int:
             train_and_score(METHODS[method], seed, args.steps, args.batch_size, args.samples)
         )
 
-    summary = {
-        m: {n: mean_std([r["scores"][n]["hit_rate"] for r in runs]) for n in NFES} for m, runs in raw.items()
+    def over_seeds(runs: list[dict], value) -> tuple[float, float]:
+        return mean_std([value(r) for r in runs])
+
+    w1 = {
+        m: {n: over_seeds(runs, lambda r, n=n: r["scores"][n]["w1"]) for n in NFES} for m, runs in raw.items()
+    }
+    hit = {
+        m: {n: over_seeds(runs, lambda r, n=n: r["scores"][n]["hit_rate"]) for n in NFES}
+        for m, runs in raw.items()
     }
     command = command_line(__file__, argv)
-    header = "| method | " + " | ".join(f"hit rate, {n} NFE" for n in NFES) + " | train s / seed |"
+    header = (
+        "| method | "
+        + " | ".join(f"W1 to both modes, {n} NFE" for n in NFES)
+        + " | "
+        + " | ".join(f"hit rate, {n} NFE" for n in NFES)
+        + " | loss_fm, last tenth (tenth before) | train s / seed |"
+    )
     lines = header_lines(
         "Toy bimodal chunks: one-step quality",
         args.smoke,
@@ -118,26 +153,32 @@ def main(argv: list[str] | None = None) -> int:
         [
             f"budget: {args.steps} AdamW steps (lr 1e-3, batch {args.batch_size}) per seed, {args.seeds} seeds, "
             f"{args.samples} samples scored per NFE; a tiny UDiT1d (hidden 32), state-only observation",
-            f"task: every chunk is all +{MODE} or all -{MODE}; a hit is a chunk within {TOLERANCE} of a mode",
+            f"task: every chunk is all +{MODE} or all -{MODE}; a hit is a chunk within {TOLERANCE} of a mode; W1 is "
+            f"the Wasserstein-1 distance of the chunk means to ±{MODE} at 1/2 each (0 best; {MODE}: one mode, or "
+            "between them)",
         ],
     ) + [
         header,
-        "|---|" + "---|" * (len(NFES) + 1),
+        "|---|" + "---|" * (2 * len(NFES) + 2),
         *[
             f"| {m} | "
-            + " | ".join(f"{by[n][0]:.3f} ± {by[n][1]:.3f}" for n in NFES)
-            + f" | {statistics.mean(r['train_s'] for r in raw[m]):.0f} |"
-            for m, by in summary.items()
+            + " | ".join(f"{w1[m][n][0]:.3f} ± {w1[m][n][1]:.3f}" for n in NFES)
+            + " | "
+            + " | ".join(f"{hit[m][n][0]:.3f} ± {hit[m][n][1]:.3f}" for n in NFES)
+            + f" | {statistics.fmean(r['loss_fm_last_tenth'] for r in runs):.4f}"
+            f" ({statistics.fmean(r['loss_fm_tenth_before'] for r in runs):.4f})"
+            + f" | {statistics.fmean(r['train_s'] for r in runs):.0f} |"
+            for m, runs in raw.items()
         ],
         "",
         "Mean ± std over seeds. Per-seed numbers, including the fraction of positive chunks (0.5 = both modes",
-        "kept), are in the JSON file beside this one; the plot is the PNG beside it.",
+        "kept), are in the JSON file beside this one; the plot (W1 against NFE) is the PNG beside it.",
     ]
     write_results(out, lines, {"command": command, "runs": raw})
     line_chart(
-        {m: (NFES, [by[n][0] for n in NFES], [by[n][1] for n in NFES]) for m, by in summary.items()},
+        {m: (NFES, [by[n][0] for n in NFES], [by[n][1] for n in NFES]) for m, by in w1.items()},
         "NFE (sampling steps)",
-        f"hit rate (all actions within {TOLERANCE} of a mode)",
+        f"W1 of chunk means to ±{MODE} at 1/2 each (0 best)",
         "Toy bimodal chunks: one-step quality",
         out.with_suffix(".png"),
         log_x=True,

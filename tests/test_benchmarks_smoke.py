@@ -10,6 +10,7 @@ from pathlib import Path
 
 import aga_step_cost
 import pytest
+import torch
 from msci_bench import results, runs, stats, suites, tasks
 
 from lerobot_policy_msci.envs.configs import TACTILE_PLACE_FRONT_FEATURE, TACTILE_PLACE_TACTILE_FEATURES
@@ -48,12 +49,26 @@ def test_toy_bimodal_smoke_writes_table_json_and_plot(tmp_path):
     out = tmp_path / "toy.md"
     assert toy_bimodal.main(["--smoke", "--out", str(out)]) == 0
     text = out.read_text()
-    assert "| method | hit rate, 1 NFE | hit rate, 2 NFE | hit rate, 10 NFE | train s / seed |" in text
+    assert (
+        "| method | W1 to both modes, 1 NFE | W1 to both modes, 2 NFE | W1 to both modes, 10 NFE | hit rate, 1 NFE"
+        in text
+    )
     for method in toy_bimodal.METHODS:
         assert f"| {method} |" in text
     runs = json.loads(out.with_suffix(".json").read_text())["runs"]
     assert set(runs) == set(toy_bimodal.METHODS)
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_toy_two_mode_w1_is_zero_only_for_both_modes_at_their_weights():
+    import toy_bimodal
+
+    mode = toy_bimodal.MODE
+    both = torch.tensor([mode, -mode] * 50)
+    assert toy_bimodal.two_mode_w1(both) == pytest.approx(0.0)
+    assert toy_bimodal.two_mode_w1(torch.full((100,), mode)) == pytest.approx(mode)  # one mode kept
+    assert toy_bimodal.two_mode_w1(torch.zeros(100)) == pytest.approx(mode)  # between the modes
+    assert toy_bimodal.two_mode_w1(torch.tensor([mode] * 75 + [-mode] * 25)) == pytest.approx(mode / 2)
 
 
 def test_inference_latency_smoke_writes_a_table(tmp_path):
