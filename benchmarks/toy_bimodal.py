@@ -10,14 +10,19 @@ environment. The loss of the last tenth of training against the tenth before sho
 
     python benchmarks/toy_bimodal.py             # 5 seeds x 6000 steps, writes benchmarks/results/toy_bimodal/
     python benchmarks/toy_bimodal.py --smoke     # seconds; what the test suite runs
+
+Each finished (method, seed) run is kept as JSON in --work-dir, so an interrupted run resumes where it stopped.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import re
 import statistics
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import torch
@@ -104,6 +109,22 @@ def train_and_score(overrides: dict, seed: int, steps: int, batch_size: int, n_s
     }
 
 
+def cached_run(work: Path, method: str, seed: int, steps: int, batch_size: int, n_samples: int) -> dict:
+    """``train_and_score`` once per (method, seed, budget): a finished run is read back from ``work``. One torch
+    thread, so that --jobs processes share the cores without oversubscribing them."""
+    slug = re.sub(r"[^a-z0-9]+", "_", method.lower()).strip("_")
+    path = work / f"{slug}_steps{steps}_batch{batch_size}_samples{n_samples}_seed{seed}.json"
+    if not path.exists():
+        torch.set_num_threads(1)
+        run = train_and_score(METHODS[method], seed, steps, batch_size, n_samples)
+        partial = path.with_suffix(".partial")
+        partial.write_text(json.dumps(run))
+        partial.replace(path)  # atomic: a run cut off while written is never read back
+    run = json.loads(path.read_text())
+    run["scores"] = {int(nfe): score for nfe, score in run["scores"].items()}  # JSON keys are strings
+    return run
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -113,6 +134,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--samples", type=int, default=500)
+    parser.add_argument("--jobs", type=int, default=1, help="runs at a time, one process and one thread each")
+    parser.add_argument(
+        "--work-dir", type=Path, default=Path("outputs/toy_bimodal"), help="finished runs, for resuming"
+    )
     parser.add_argument(
         "--out", type=Path, default=None, help="results file (markdown); JSON and PNG beside it"
     )
@@ -121,12 +146,17 @@ def main(argv: list[str] | None = None) -> int:
         args.steps, args.seeds, args.batch_size, args.samples = 4, 1, 8, 16
     out = args.out or RESULTS / "toy_bimodal" / ("toy_bimodal" + ("_smoke" if args.smoke else "") + ".md")
 
-    raw = {}
+    work = args.work_dir / ("smoke" if args.smoke else "full")
+    work.mkdir(parents=True, exist_ok=True)
     jobs = [(m, s) for m in METHODS for s in range(args.seeds)]
-    for method, seed in tqdm(jobs, desc="train + score"):
-        raw.setdefault(method, []).append(
-            train_and_score(METHODS[method], seed, args.steps, args.batch_size, args.samples)
-        )
+    with ProcessPoolExecutor(args.jobs) as pool:
+        futures = [
+            pool.submit(cached_run, work, m, s, args.steps, args.batch_size, args.samples) for m, s in jobs
+        ]
+        runs = [f.result() for f in tqdm(futures, desc="train + score")]
+    raw = {}
+    for (method, _), run in zip(jobs, runs, strict=True):
+        raw.setdefault(method, []).append(run)
 
     def over_seeds(runs: list[dict], value) -> tuple[float, float]:
         return mean_std([value(r) for r in runs])

@@ -47,7 +47,8 @@ def test_toy_bimodal_smoke_writes_table_json_and_plot(tmp_path):
     import toy_bimodal
 
     out = tmp_path / "toy.md"
-    assert toy_bimodal.main(["--smoke", "--out", str(out)]) == 0
+    args = ["--smoke", "--jobs", "2", "--work-dir", str(tmp_path / "work"), "--out", str(out)]
+    assert toy_bimodal.main(args) == 0
     text = out.read_text()
     assert (
         "| method | W1 to both modes, 1 NFE | W1 to both modes, 2 NFE | W1 to both modes, 10 NFE | hit rate, 1 NFE"
@@ -58,6 +59,16 @@ def test_toy_bimodal_smoke_writes_table_json_and_plot(tmp_path):
     runs = json.loads(out.with_suffix(".json").read_text())["runs"]
     assert set(runs) == set(toy_bimodal.METHODS)
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    # Resume: a finished run is read back, not trained again (a marked cache file shows which was used).
+    cached = sorted((tmp_path / "work" / "smoke").glob("*.json"))
+    assert len(cached) == len(toy_bimodal.METHODS)
+    marked = json.loads(cached[0].read_text())
+    marked["train_s"] = 12345.0
+    cached[0].write_text(json.dumps(marked))
+    assert toy_bimodal.main(args) == 0
+    rerun = json.loads(out.with_suffix(".json").read_text())["runs"]
+    assert 12345.0 in [r["train_s"] for runs_of_method in rerun.values() for r in runs_of_method]
 
 
 def test_toy_two_mode_w1_is_zero_only_for_both_modes_at_their_weights():
