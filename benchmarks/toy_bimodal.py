@@ -8,7 +8,7 @@ keeps only one mode or lands between them. Plain flow matching sampled in one st
 modes; the shortcut models should not. This isolates the generative part of the method from any
 environment. The loss of the last tenth of training against the tenth before shows whether it plateaued.
 
-    python benchmarks/toy_bimodal.py             # 5 seeds x 6000 steps, writes benchmarks/results/toy_bimodal/
+    python benchmarks/toy_bimodal.py             # 5 seeds x 3000 steps, writes benchmarks/results/toy_bimodal/
     python benchmarks/toy_bimodal.py --smoke     # seconds; what the test suite runs
 
 Each finished (method, seed) run is kept as JSON in --work-dir, so an interrupted run resumes where it stopped.
@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--smoke", action="store_true", help="a tiny run that finishes in seconds")
-    parser.add_argument("--steps", type=int, default=6000)
+    parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--samples", type=int, default=500)
