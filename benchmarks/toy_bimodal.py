@@ -38,10 +38,11 @@ MODE = 0.8
 TOLERANCE = 0.2
 NFES = (1, 2, 10)
 
-# Name -> MsciConfig overrides: the method and its ablations.
+# Name -> MsciConfig overrides: the paper's method (L_MC summed over j, as it writes it) and its ablations.
+SUM_OVER_J = {"consistency_loss_reduction": "sum"}
 METHODS = {
-    "msci (AGA, k 4-8-2)": {},
-    "msci without AGA (k 4-8-2)": {"use_aga": False},
+    "msci (AGA, k 4-8-2)": {"use_aga": True, **SUM_OVER_J},
+    "msci without AGA (k 4-8-2)": {"use_aga": False, **SUM_OVER_J},
     "shortcut (k 2, no AGA)": {"use_aga": False, "consistency_schedule": "2"},
     "flow matching": {"use_aga": False, "training_objective": "flow_matching"},
 }

@@ -11,7 +11,7 @@
 #
 #   bash examples/demo.sh                      # defaults measured in the README (2-core CPU)
 #   STEPS=500 EVAL_EPISODES=10 bash examples/demo.sh   # a quicker, weaker run
-#   TRAIN_ARGS="--policy.use_aga=true" bash examples/demo.sh   # extra lerobot-train arguments
+#   TRAIN_ARGS="--policy.use_aga=true --policy.consistency_loss_reduction=sum" bash examples/demo.sh   # the paper's exact training
 #   DEMO_SUBTASKS=random bash examples/demo.sh   # a random subtask per demo
 #   (also DEMO_EPISODES, DROP_N_LAST_FRAMES, MIN_STATE_RANGE, N_ACTION_STEPS, LATENCY_CHUNKS, OUT)
 set -euo pipefail

@@ -14,5 +14,5 @@ lerobot-train \
   --steps="$STEPS" --batch_size=64 --save_freq=10000 \
   --output_dir="$OUT"
 
-# After an interruption, continue from the last checkpoint (AGA state, schedule and codebook included):
+# After an interruption, continue from the last checkpoint (schedule, codebook and any AGA state included):
 #   lerobot-train --config_path="$OUT/checkpoints/last/pretrained_model/train_config.json" --resume=true

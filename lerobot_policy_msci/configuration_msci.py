@@ -29,8 +29,11 @@ class MsciConfig(PreTrainedConfig):
 
     MSCI is a shortcut flow-matching action model conditioned on the step size d. It is trained with
     a flow-matching loss (d = 0) plus a multi-step consistency loss whose targets are k small Euler
-    steps of the model itself along one trajectory, the two combined by Adaptive Gradient Allocation
-    (AGA). It samples an action chunk in `num_inference_steps` steps, 1 by default.
+    steps of the model itself along one trajectory. The paper combines the two with Adaptive Gradient
+    Allocation (AGA) and sums L_MC over its k − 1 step sizes; by default the losses are summed and L_MC is
+    averaged over the step sizes instead (why: docs/findings.md). `use_aga=True,
+    consistency_loss_reduction="sum"` is the paper's exact training. It samples an action chunk in
+    `num_inference_steps` steps, 1 by default.
 
     Inputs: "observation.state" and/or "observation.environment_state", and any number of
     "observation.images.*" cameras. Output: "action".
@@ -103,8 +106,8 @@ class MsciConfig(PreTrainedConfig):
         consistency_schedule_steps: Number of training steps over which a multi-phase schedule is split
             into equal phases; after it the last phase continues. Set it to your `--steps`.
         consistency_loss_reduction: How L_MC combines its k − 1 terms (step sizes j·d, j = 2..k): "sum", as
-            in the paper's equation, or "mean", which keeps the loss's weight independent of k (with "sum",
-            the k = 8 phase weighs it 7x against L_FM).
+            in the paper's equation, or "mean" (the default), which keeps the loss's weight independent of k
+            (with "sum", the k = 8 phase weighs it 7x against L_FM).
         ground_finest_teacher_step: Ask the consistency teacher for the flow-matching velocity (d = 0)
             where it would be asked for the finest step size 2^-num_step_levels, which no loss trains
             (the Shortcut model's reference code does the same: its finest level is its flow-matching
@@ -121,8 +124,9 @@ class MsciConfig(PreTrainedConfig):
             velocity network instead of the online one. The paper uses the model itself (False).
         ema_decay: Decay of that moving average.
 
-        use_aga: Combine the two losses' gradients with AGA. False sums the losses (the Shortcut baseline
-            uses False with the "2"-step targets of `consistency_schedule`).
+        use_aga: Combine the two losses' gradients with AGA, as the paper does. False (the default) sums
+            the losses: one backward pass a step instead of one per loss. The Shortcut baseline uses False
+            with the "2"-step targets of `consistency_schedule`.
         weight_losses_by_batch_share: With use_aga False, weigh each loss by the share of the batch it is
             computed on, (1 − f)·L_FM + f·L_MC for f the consistency share, so that every sample counts the
             same, as in the Shortcut reference code's one MSE over the whole batch. The plain sum (False)
@@ -214,7 +218,7 @@ class MsciConfig(PreTrainedConfig):
     consistency_fraction: float = 0.125
     consistency_schedule: str = "4-8-2"
     consistency_schedule_steps: int = 100_000
-    consistency_loss_reduction: str = "sum"
+    consistency_loss_reduction: str = "mean"
     ground_finest_teacher_step: bool = True
     use_ema_weights: bool = False
     ema_weights_power: float = 0.75
@@ -223,7 +227,7 @@ class MsciConfig(PreTrainedConfig):
     ema_decay: float = 0.999
 
     # Adaptive Gradient Allocation.
-    use_aga: bool = True
+    use_aga: bool = False
     weight_losses_by_batch_share: bool = False
     aga_c_init: float = 1.0
     aga_gamma: float = 0.5

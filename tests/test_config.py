@@ -73,10 +73,12 @@ def test_pretrained_weights_need_batchnorm():
         MsciConfig(device="cpu", pretrained_backbone_weights_path="/tmp/w.pth", use_group_norm=True)
 
 
-def test_defaults_follow_the_paper():
+def test_defaults_follow_the_paper_but_aga_and_the_reduction_over_j():
     cfg = MsciConfig(device="cpu")
     assert cfg.num_inference_steps == 1
-    assert cfg.use_aga and cfg.aga_c_init == 1.0
+    # The two measured departures (docs/findings.md); AGA's own settings stay the paper's.
+    assert not cfg.use_aga and cfg.consistency_loss_reduction == "mean"
+    assert cfg.aga_c_init == 1.0
     assert cfg.consistency_schedule == "4-8-2"
     assert 1 / 8 <= cfg.consistency_fraction <= 1 / 4
     assert cfg.optimizer_lr == 1e-4

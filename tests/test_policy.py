@@ -15,11 +15,13 @@ TACTILE_INPUTS = {STATE: (4,), CAM: (3, 32, 32), "observation.images.tactile": (
 
 
 def _policy(with_image=True, inputs=None, **overrides):
-    """A tiny policy with a small codebook and one PCGrad step before AGA's closed form, on a (4,) state and,
-    ``with_image``, a 32 x 32 camera (or on ``inputs``), acting in 2 dimensions."""
+    """A tiny policy trained as in the paper (AGA, L_MC summed over j) with a small codebook and one PCGrad
+    step before AGA's closed form, on a (4,) state and, ``with_image``, a 32 x 32 camera (or on ``inputs``),
+    acting in 2 dimensions."""
     if inputs is None:
         inputs = {STATE: (4,), **({CAM: (3, 32, 32)} if with_image else {})}
-    return msci_policy(inputs, 2, **{"codebook_size": 16, "aga_n_start": 1, **overrides})
+    paper = {"use_aga": True, "consistency_loss_reduction": "sum"}
+    return msci_policy(inputs, 2, **{**paper, "codebook_size": 16, "aga_n_start": 1, **overrides})
 
 
 def _train_batch(policy, batch_size=8):

@@ -1,4 +1,5 @@
-"""Losses, gradients and actions of a default-config policy match the committed artefact."""
+"""Losses, gradients and actions of a default-config policy and of the paper's training match the committed
+artefact."""
 
 import torch
 from reference_outputs import ARTIFACT, reference_outputs

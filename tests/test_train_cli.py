@@ -37,6 +37,7 @@ def trained_run(state_image_dataset, tmp_path_factory):
         "--policy.type=msci",
         "--policy.push_to_hub=false",
         "--policy.device=cpu",
+        "--policy.use_aga=true",
         "--policy.aga_n_start=8",
         *SMALL_NETWORK_ARGS,
         "--steps=24",

@@ -52,9 +52,16 @@ DIFFUSION_SIZE = (
 )
 
 NO_AGA = ("--policy.use_aga=false",)
+SUM_OVER_J = ("--policy.consistency_loss_reduction=sum",)
+# The paper's training, pinned: msci's defaults leave it (AGA off, L_MC averaged over j).
+PAPER = ("--policy.use_aga=true", *SUM_OVER_J)
 MAIN_METHODS = {
-    "msci": Method((), nfe_variants(1, 2, 4, 10), "msci defaults: 4-8-2 consistency schedule, AGA"),
-    "msci_no_aga": Method(NO_AGA, nfe_variants(1, 10), "msci with the two losses summed (AGA off)"),
+    "msci": Method(PAPER, nfe_variants(1, 2, 4, 10), "the paper's msci: 4-8-2 consistency schedule, AGA"),
+    "msci_no_aga": Method(
+        (*NO_AGA, *SUM_OVER_J),
+        nfe_variants(1, 10),
+        "msci with the two losses summed (AGA off), L_MC summed over j",
+    ),
     "shortcut": Method(
         ("--policy.consistency_schedule=2", *NO_AGA),
         nfe_variants(1, 2, 4, 10),
@@ -85,16 +92,16 @@ MAIN_METHODS = {
     ),
 }
 ABLATION_METHODS = {
-    "msci": Method((), nfe_variants(1, 3, 5, 10), "msci defaults (AGA on, schedule 4-8-2, c0 = 1.0)"),
-    "msci_no_aga": Method(NO_AGA, nfe_variants(1), "AGA off (losses summed)"),
+    "msci": Method(PAPER, nfe_variants(1, 3, 5, 10), "the paper's msci (AGA on, schedule 4-8-2, c0 = 1.0)"),
+    "msci_no_aga": Method((*NO_AGA, *SUM_OVER_J), nfe_variants(1), "AGA off (losses summed)"),
     **{
         f"msci_schedule_{s}": Method(
-            (f"--policy.consistency_schedule={s}",), nfe_variants(1), f"schedule {s}"
+            (*PAPER, f"--policy.consistency_schedule={s}"), nfe_variants(1), f"schedule {s}"
         )
         for s in ("8", "4", "8-2", "4-2", "random")
     },
     **{
-        f"msci_c0_{c}": Method((f"--policy.aga_c_init={c}",), nfe_variants(1), f"initial c = {c}")
+        f"msci_c0_{c}": Method((*PAPER, f"--policy.aga_c_init={c}"), nfe_variants(1), f"initial c = {c}")
         for c in ("0.5", "0.01")
     },
 }
@@ -120,15 +127,19 @@ CONSISTENCY_METHODS = {
         MAIN_METHODS["shortcut"].description + ", L_MC on 1/4 of the batch",
     ),
     "msci_quarter": Method(
-        QUARTER, nfe_variants(1), "msci as in the paper (AGA, 4-8-2, L_MC summed), L_MC on 1/4 of the batch"
+        (*PAPER, *QUARTER),
+        nfe_variants(1),
+        "msci as in the paper (AGA, 4-8-2, L_MC summed), L_MC on 1/4 of the batch",
     ),
     "msci_keep_scale": Method(
-        ("--policy.aga_keep_gradient_scale=true", *QUARTER),
+        (*PAPER, "--policy.aga_keep_gradient_scale=true", *QUARTER),
         nfe_variants(1),
         "AGA with its update rescaled to the norm of the mean gradient, 1/4",
     ),
     "msci_no_aga_quarter": Method(
-        (*NO_AGA, *QUARTER), nfe_variants(1), "AGA off, 4-8-2, L_MC summed over j (the paper's equation), 1/4"
+        (*NO_AGA, *SUM_OVER_J, *QUARTER),
+        nfe_variants(1),
+        "AGA off, 4-8-2, L_MC summed over j (the paper's equation), 1/4",
     ),
     "msci_no_aga_mean": Method(
         (*MEAN_OVER_J, *QUARTER), nfe_variants(1), "AGA off, 4-8-2, L_MC averaged over j, 1/4"
@@ -163,17 +174,17 @@ CONSISTENCY_METHODS = {
         for n in (4, 8)
     },
     "msci_no_aga_4-2": Method(
-        (*NO_AGA, "--policy.consistency_schedule=4-2", *QUARTER),
+        (*NO_AGA, *SUM_OVER_J, "--policy.consistency_schedule=4-2", *QUARTER),
         nfe_variants(1),
         "AGA off, schedule 4-2 (no k = 8 phase), 1/4",
     ),
     "msci_no_aga_levels3": Method(
-        (*NO_AGA, "--policy.num_step_levels=3", *QUARTER),
+        (*NO_AGA, *SUM_OVER_J, "--policy.num_step_levels=3", *QUARTER),
         nfe_variants(1),
         "AGA off, 4-8-2, d >= 1/8: the k = 8 targets are 8 flow-matching Euler steps, 1/4",
     ),
     "msci_no_aga_ema": Method(
-        (*NO_AGA, "--policy.use_ema_targets=true", "--policy.ema_decay=0.99", *QUARTER),
+        (*NO_AGA, *SUM_OVER_J, "--policy.use_ema_targets=true", "--policy.ema_decay=0.99", *QUARTER),
         nfe_variants(1),
         "AGA off, 4-8-2, targets from an EMA of the network (decay 0.99), 1/4",
     ),
@@ -196,8 +207,8 @@ TOUCH_METHODS = {
         "front camera + state (the tactile images are excluded); same objective",
     ),
 }
-# The baselines suite: the objective `make demo` trains (at 1/8 and 1/16 of the batch) and msci's defaults (the
-# paper's AGA) beside every baseline. make demo's objective is also evaluated replanning every 4 actions (msci's
+# The baselines suite: the objective `make demo` trains (at 1/8 and 1/16 of the batch) and the paper's msci (AGA)
+# beside every baseline. make demo's objective is also evaluated replanning every 4 actions (msci's
 # default is 8), from the same checkpoint.
 REPLAN_EVERY_4 = EvalVariant(
     "1 NFE replan 4",

@@ -1,4 +1,5 @@
-"""Reference outputs of a default-config msci policy: losses, gradients and actions, pinned as an artefact.
+"""Reference outputs of a default-config msci policy and of the paper's training (AGA, L_MC summed over j):
+losses, gradients and actions, pinned as an artefact.
 
     PYTHONPATH=benchmarks python tests/artifacts/reference_outputs.py   # after a deliberate change
 
@@ -21,12 +22,21 @@ STATE, CAM = "observation.state", "observation.images.cam"
 TRAINING_STEPS = 2
 
 
+# The paper's training, which the defaults leave; its keys are prefixed "paper.".
+PAPER = {"use_aga": True, "consistency_loss_reduction": "sum"}
+
+
 def reference_outputs() -> dict[str, torch.Tensor]:
-    """Everything but the features is MsciConfig's default; all randomness is seeded."""
+    paper = {f"paper.{key}": value for key, value in policy_outputs(**PAPER).items()}
+    return {**policy_outputs(), **paper}
+
+
+def policy_outputs(**overrides) -> dict[str, torch.Tensor]:
+    """Everything but the features and ``overrides`` is MsciConfig's default; all randomness is seeded."""
     from msci_bench.tiny_policy import DEFAULT_NETWORK, msci_policy
 
     torch.manual_seed(0)
-    policy = msci_policy({STATE: (4,), CAM: (3, 32, 32)}, 2, DEFAULT_NETWORK).train()
+    policy = msci_policy({STATE: (4,), CAM: (3, 32, 32)}, 2, DEFAULT_NETWORK, **overrides).train()
     config = policy.config
     optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
     batch = {
