@@ -11,7 +11,8 @@ environment. The loss of the last tenth of training against the tenth before sho
     python benchmarks/toy_bimodal.py             # 5 seeds x 3000 steps, writes benchmarks/results/toy_bimodal/
     python benchmarks/toy_bimodal.py --smoke     # seconds; what the test suite runs
 
-Each finished (method, seed) run is kept as JSON in --work-dir, so an interrupted run resumes where it stopped.
+Each finished (method, seed) run is kept as JSON in --work-dir, so an interrupted run resumes where it stopped. A
+kept run is reused only if its policy settings, defaults included, are what the method resolves to now.
 """
 
 from __future__ import annotations
@@ -25,13 +26,15 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import draccus
 import torch
 from msci_bench.results import command_line, header_lines, line_chart, write_results
+from msci_bench.runs import NOT_COMPARED
 from msci_bench.stats import mean_std
-from msci_bench.tiny_policy import msci_policy
+from msci_bench.tiny_policy import msci_config
 from tqdm import tqdm
 
-from lerobot_policy_msci import MsciPolicy
+from lerobot_policy_msci import MsciConfig, MsciPolicy
 
 RESULTS = Path(__file__).parent / "results"
 MODE = 0.8
@@ -48,8 +51,8 @@ METHODS = {
 }
 
 
-def make_policy(steps: int, overrides: dict) -> MsciPolicy:
-    return msci_policy(
+def make_config(steps: int, overrides: dict) -> MsciConfig:
+    return msci_config(
         {"observation.state": (2,)},
         1,
         n_obs_steps=1,
@@ -78,9 +81,16 @@ def two_mode_w1(chunk_means: torch.Tensor) -> float:
     return (chunk_means.flatten().double().sort().values - target).abs().mean().item()
 
 
+def policy_settings(steps: int, overrides: dict) -> dict:
+    """The method's policy config as JSON, defaults included (what decides whether a kept run is reused)."""
+    encoded = draccus.encode(make_config(steps, overrides))
+    # Through JSON, as a kept run's settings come back (tuples as lists).
+    return json.loads(json.dumps({key: value for key, value in encoded.items() if key not in NOT_COMPARED}))
+
+
 def train_and_score(overrides: dict, seed: int, steps: int, batch_size: int, n_samples: int) -> dict:
     torch.manual_seed(seed)
-    policy = make_policy(steps, overrides).train()
+    policy = MsciPolicy(make_config(steps, overrides)).train()
     optimizer = torch.optim.AdamW(policy.get_optim_params(), lr=1e-3)
     losses = []
     start = time.perf_counter()
@@ -110,18 +120,24 @@ def train_and_score(overrides: dict, seed: int, steps: int, batch_size: int, n_s
     }
 
 
+def run_path(work: Path, method: str, seed: int, steps: int, batch_size: int, n_samples: int) -> Path:
+    slug = re.sub(r"[^a-z0-9]+", "_", method.lower()).strip("_")
+    return work / f"{slug}_steps{steps}_batch{batch_size}_samples{n_samples}_seed{seed}.json"
+
+
 def cached_run(work: Path, method: str, seed: int, steps: int, batch_size: int, n_samples: int) -> dict:
     """``train_and_score`` once per (method, seed, budget): a finished run is read back from ``work``. One torch
     thread, so that --jobs processes share the cores without oversubscribing them."""
-    slug = re.sub(r"[^a-z0-9]+", "_", method.lower()).strip("_")
-    path = work / f"{slug}_steps{steps}_batch{batch_size}_samples{n_samples}_seed{seed}.json"
-    if not path.exists():
+    path = run_path(work, method, seed, steps, batch_size, n_samples)
+    settings = policy_settings(steps, METHODS[method])
+    if not path.exists() or json.loads(path.read_text()).get("settings") != settings:
         torch.set_num_threads(1)
-        run = train_and_score(METHODS[method], seed, steps, batch_size, n_samples)
+        run = {"settings": settings, **train_and_score(METHODS[method], seed, steps, batch_size, n_samples)}
         partial = path.with_suffix(".partial")
         partial.write_text(json.dumps(run))
         partial.replace(path)  # atomic: a run cut off while written is never read back
     run = json.loads(path.read_text())
+    del run["settings"]  # the results file names the methods' overrides, not every field
     run["scores"] = {int(nfe): score for nfe, score in run["scores"].items()}  # JSON keys are strings
     return run
 

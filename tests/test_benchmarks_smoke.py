@@ -70,6 +70,17 @@ def test_toy_bimodal_smoke_writes_table_json_and_plot(tmp_path):
     rerun = json.loads(out.with_suffix(".json").read_text())["runs"]
     assert 12345.0 in [r["train_s"] for runs_of_method in rerun.values() for r in runs_of_method]
 
+    # A kept run whose policy settings are not what its method resolves to now (a default changed) is retrained.
+    method = next(iter(toy_bimodal.METHODS))
+    kept = toy_bimodal.run_path(tmp_path / "work" / "smoke", method, 0, 4, 8, 16)
+    stale = {**json.loads(kept.read_text()), "train_s": 12345.0}
+    stale["settings"]["consistency_loss_reduction"] = "what an earlier default was"
+    kept.write_text(json.dumps(stale))
+    assert toy_bimodal.main(args) == 0
+    retrained = json.loads(kept.read_text())
+    assert retrained["train_s"] != 12345.0
+    assert retrained["settings"] == toy_bimodal.policy_settings(4, toy_bimodal.METHODS[method])
+
 
 def test_toy_two_mode_w1_is_zero_only_for_both_modes_at_their_weights():
     import toy_bimodal
