@@ -41,12 +41,6 @@ from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
         ("actions_per_token", 3, "actions_per_token must be a divisor of horizon=16; got 3"),
         ("actions_per_token", 0, "actions_per_token must be >= 1, got 0"),
         ("training_objective", "ddpm", "training_objective must be one of"),
-        (
-            "training_objective",
-            "flow_matching",
-            "use_aga must be False with training_objective='flow_matching'",
-        ),
-        ("training_objective", "meanflow", "use_aga must be False with training_objective='meanflow'"),
         ("meanflow_adaptive_weight_power", -1.0, "meanflow_adaptive_weight_power must be >= 0"),
         ("optimizer_lr", 0.0, "optimizer_lr must be > 0; got 0.0"),
         (
@@ -56,16 +50,37 @@ from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
         ),
         ("optimizer_grad_clip_norm", 0.0, "optimizer_grad_clip_norm must be > 0"),
         ("scheduler_warmup_steps", -1, "scheduler_warmup_steps must be >= 0"),
-        (
-            "weight_losses_by_batch_share",
-            True,
-            "weight_losses_by_batch_share must be False with use_aga=True or a one-loss training_objective",
-        ),
     ],
 )
 def test_invalid_values_are_rejected_with_the_field_name(field, value, message):
     with pytest.raises(ValueError, match=f"MsciConfig.{message}"):
         MsciConfig(device="cpu", **{field: value})
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (
+            {"use_aga": True, "training_objective": "flow_matching"},
+            "use_aga must be False with training_objective='flow_matching'",
+        ),
+        (
+            {"use_aga": True, "training_objective": "meanflow"},
+            "use_aga must be False with training_objective='meanflow'",
+        ),
+        (
+            {"use_aga": True, "weight_losses_by_batch_share": True},
+            "weight_losses_by_batch_share must be False with use_aga=True or a one-loss training_objective",
+        ),
+        (
+            {"training_objective": "meanflow", "weight_losses_by_batch_share": True},
+            "weight_losses_by_batch_share must be False with use_aga=True or a one-loss training_objective",
+        ),
+    ],
+)
+def test_settings_that_do_not_combine_are_rejected_with_the_field_name(overrides, message):
+    with pytest.raises(ValueError, match=f"MsciConfig.{message}"):
+        MsciConfig(device="cpu", **overrides)
 
 
 def test_pretrained_weights_need_batchnorm():
