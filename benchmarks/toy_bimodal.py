@@ -31,7 +31,7 @@ import torch
 from msci_bench.results import command_line, header_lines, line_chart, write_results
 from msci_bench.runs import NOT_COMPARED
 from msci_bench.stats import mean_std
-from msci_bench.tiny_policy import msci_config
+from msci_bench.tiny_policy import PAPER_TRAINING, msci_config
 from tqdm import tqdm
 
 from lerobot_policy_msci import MsciConfig, MsciPolicy
@@ -41,11 +41,10 @@ MODE = 0.8
 TOLERANCE = 0.2
 NFES = (1, 2, 10)
 
-# Name -> MsciConfig overrides: the paper's method (L_MC summed over j, as it writes it) and its ablations.
-SUM_OVER_J = {"consistency_loss_reduction": "sum"}
+# Name -> MsciConfig overrides: the paper's method and its ablations (L_MC summed over j, as the paper writes it).
 METHODS = {
-    "msci (AGA, k 4-8-2)": {"use_aga": True, **SUM_OVER_J},
-    "msci without AGA (k 4-8-2)": {"use_aga": False, **SUM_OVER_J},
+    "msci (AGA, k 4-8-2)": PAPER_TRAINING,
+    "msci without AGA (k 4-8-2)": {**PAPER_TRAINING, "use_aga": False},
     "shortcut (k 2, no AGA)": {"use_aga": False, "consistency_schedule": "2"},
     "flow matching": {"use_aga": False, "training_objective": "flow_matching"},
 }

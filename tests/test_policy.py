@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import pytest
 import torch
 from lerobot.optim.factory import make_optimizer_and_scheduler
-from msci_bench.tiny_policy import msci_policy
+from msci_bench.tiny_policy import PAPER_TRAINING, msci_policy
 
 from lerobot_policy_msci import MsciConfig
 
@@ -20,8 +20,7 @@ def _policy(with_image=True, inputs=None, **overrides):
     acting in 2 dimensions."""
     if inputs is None:
         inputs = {STATE: (4,), **({CAM: (3, 32, 32)} if with_image else {})}
-    paper = {"use_aga": True, "consistency_loss_reduction": "sum"}
-    return msci_policy(inputs, 2, **{**paper, "codebook_size": 16, "aga_n_start": 1, **overrides})
+    return msci_policy(inputs, 2, **{**PAPER_TRAINING, "codebook_size": 16, "aga_n_start": 1, **overrides})
 
 
 def _train_batch(policy, batch_size=8):

@@ -21,6 +21,8 @@ TINY_NETWORK = {
 }
 # MsciConfig's own sizes.
 DEFAULT_NETWORK: dict = {}
+# The paper's training (AGA, L_MC summed over j), which MsciConfig's defaults leave.
+PAPER_TRAINING = {"use_aga": True, "consistency_loss_reduction": "sum"}
 # A lerobot-train run of a few steps in seconds on a CPU.
 SMALL_NETWORK_ARGS = (
     "--policy.hidden_dim=64",

@@ -22,12 +22,11 @@ STATE, CAM = "observation.state", "observation.images.cam"
 TRAINING_STEPS = 2
 
 
-# The paper's training, which the defaults leave; its keys are prefixed "paper.".
-PAPER = {"use_aga": True, "consistency_loss_reduction": "sum"}
-
-
 def reference_outputs() -> dict[str, torch.Tensor]:
-    paper = {f"paper.{key}": value for key, value in policy_outputs(**PAPER).items()}
+    """The defaults' outputs, and the paper's training's with their keys prefixed "paper."."""
+    from msci_bench.tiny_policy import PAPER_TRAINING
+
+    paper = {f"paper.{key}": value for key, value in policy_outputs(**PAPER_TRAINING).items()}
     return {**policy_outputs(), **paper}
 
 
