@@ -134,6 +134,11 @@ VARIANTS = {
     "recipe_meanflow": Variant(
         (*RECIPE, "--policy.training_objective=meanflow"), "MeanFlow, make demo's recipe"
     ),
+    # MeanFlow at its own paper's learning rate (and the plugin's default) instead of make demo's 5e-4.
+    "recipe_meanflow_lr_1e-4": Variant(
+        (*RECIPE, "--policy.training_objective=meanflow", "--policy.optimizer_lr=1e-4"),
+        "MeanFlow at learning rate 1e-4 (its paper's), make demo's recipe",
+    ),
     "one_obs": Variant(ONE_OBS, "one observation step (no history window to load; what RTC requires)"),
     "one_obs_ema": Variant((*ONE_OBS, *EMA), "one observation step, moving average of the weights"),
     "fast": Variant(FAST, "one observation step (no history window to load), two actions per token"),
