@@ -33,6 +33,7 @@ SETTINGS = {
         ("--policy.n_action_steps=1", "--policy.temporal_ensemble_coeff=0.01"),
         "a new chunk every step, ACT's temporal ensembling (coefficient 0.01)",
     ),
+    "nfe2": (("--policy.num_inference_steps=2",), "2 Euler steps of size 1/2 instead of msci's one step"),
     "nfe4": (("--policy.num_inference_steps=4",), "4 Euler steps of size 1/4 instead of msci's one step"),
 }
 
