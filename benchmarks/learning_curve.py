@@ -139,6 +139,11 @@ VARIANTS = {
         (*RECIPE, "--policy.training_objective=meanflow", "--policy.optimizer_lr=1e-4"),
         "MeanFlow at learning rate 1e-4 (its paper's), make demo's recipe",
     ),
+    # MeanFlow with its ablation's uniform times, which draw the one-step query's long steps 40x as often.
+    "recipe_meanflow_uniform_times": Variant(
+        (*RECIPE, "--policy.training_objective=meanflow", "--policy.meanflow_time_distribution=uniform"),
+        "MeanFlow with uniform times (its paper's ablation), make demo's recipe",
+    ),
     "one_obs": Variant(ONE_OBS, "one observation step (no history window to load; what RTC requires)"),
     "one_obs_ema": Variant((*ONE_OBS, *EMA), "one observation step, moving average of the weights"),
     "fast": Variant(FAST, "one observation step (no history window to load), two actions per token"),

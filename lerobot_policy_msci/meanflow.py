@@ -45,6 +45,10 @@ DEFAULT_INSTANTANEOUS_FRACTION = 0.75
 # because its time runs from data to noise and ours from noise to data.
 DEFAULT_LOGIT_MEAN = 0.4
 DEFAULT_LOGIT_STD = 1.0
+# The time distributions of the paper's ablation (its Table 1d): logit-normal (its choice) and
+# uniform, which draws the long steps of one-step sampling far more often (d > 0.8 for 4 % of
+# the pairs, against about 0.1 %).
+TIME_DISTRIBUTIONS = ("logit_normal", "uniform")
 # The paper's adaptive weight 1/(‖Δ‖² + c)^p uses c = 1e-3; here ‖Δ‖² is the per-sample
 # mean over elements rather than the sum, so that p = 0 is the plain MSE of the rest of the
 # package.
@@ -58,16 +62,23 @@ def sample_meanflow_times(
     device: torch.device | str = "cpu",
     logit_mean: float = DEFAULT_LOGIT_MEAN,
     logit_std: float = DEFAULT_LOGIT_STD,
+    time_distribution: str = "logit_normal",
 ) -> tuple[Tensor, Tensor]:
-    """Sample the start time t and step size d of a batch, with t ∈ (0, 1) and d ∈ [0, 1 − t].
+    """Sample the start time t and step size d of a batch, with t ∈ [0, 1) and d ∈ [0, 1 − t].
 
-    Two times are drawn from a logit-normal distribution, t is the earlier and t + d the later;
-    a fraction ``instantaneous_fraction`` of the samples then get d = 0.
+    Two times are drawn from ``time_distribution`` (one of ``TIME_DISTRIBUTIONS``; the logit-normal
+    one has ``logit_mean`` and ``logit_std``), t is the earlier and t + d the later; a fraction
+    ``instantaneous_fraction`` of the samples then get d = 0.
     """
     if not 0.0 <= instantaneous_fraction <= 1.0:
         raise ValueError(f"instantaneous_fraction must be in [0, 1], got {instantaneous_fraction}")
-    normal = torch.randn(2, batch_size, generator=generator, dtype=torch.float64)
-    times = torch.sigmoid(logit_mean + logit_std * normal)
+    if time_distribution == "logit_normal":
+        normal = torch.randn(2, batch_size, generator=generator, dtype=torch.float64)
+        times = torch.sigmoid(logit_mean + logit_std * normal)
+    elif time_distribution == "uniform":
+        times = torch.rand(2, batch_size, generator=generator, dtype=torch.float64)
+    else:
+        raise ValueError(f"time_distribution must be one of {TIME_DISTRIBUTIONS}, got {time_distribution!r}")
     t, end = times.min(dim=0).values, times.max(dim=0).values
     instantaneous = torch.rand(batch_size, generator=generator, dtype=torch.float64) < instantaneous_fraction
     d = torch.where(instantaneous, 0.0, end - t)

@@ -42,6 +42,7 @@ from lerobot_policy_msci.shortcut import CONSISTENCY_SCHEDULES
         ("actions_per_token", 0, "actions_per_token must be >= 1, got 0"),
         ("training_objective", "ddpm", "training_objective must be one of"),
         ("meanflow_adaptive_weight_power", -1.0, "meanflow_adaptive_weight_power must be >= 0"),
+        ("meanflow_time_distribution", "beta", "meanflow_time_distribution must be one of"),
         ("optimizer_lr", 0.0, "optimizer_lr must be > 0; got 0.0"),
         (
             "optimizer_lr_backbone",

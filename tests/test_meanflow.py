@@ -115,6 +115,24 @@ def test_sampled_times_reject_a_fraction_outside_the_unit_interval():
         sample_meanflow_times(4, 1.5)
 
 
+def test_uniform_times_draw_the_one_step_query_far_more_often_than_logit_normal():
+    """Two uniform times are at least 0.8 apart with probability 0.2² = 4 %; two logit-normal
+    ones about 0.1 % of the time. Both keep t ∈ [0, 1) and t + d ≤ 1."""
+    n = 200_000
+    long_step_fraction = {}
+    for distribution in ("logit_normal", "uniform"):
+        t, d = sample_meanflow_times(n, 0.0, torch.Generator().manual_seed(0), time_distribution=distribution)
+        assert (t >= 0).all() and (t < 1).all() and (d >= 0).all() and (d <= 1 - t).all()
+        long_step_fraction[distribution] = (d > 0.8).float().mean().item()
+    assert abs(long_step_fraction["uniform"] - 0.04) < 0.003
+    assert long_step_fraction["logit_normal"] < 0.003
+
+
+def test_sampled_times_reject_an_unknown_time_distribution():
+    with pytest.raises(ValueError, match="time_distribution must be one of .* got 'beta'"):
+        sample_meanflow_times(4, time_distribution="beta")
+
+
 def _tiny_udit():
     torch.manual_seed(0)
     net = UDiT1d(action_dim=3, cond_dim=5, hidden_dim=32, num_heads=4, num_encoder_layers=1)
