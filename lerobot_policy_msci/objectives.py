@@ -99,7 +99,10 @@ class MeanFlow(TrainingObjective):
         # Codebook noise, as at inference: the one-step map is learned from the prior it is sampled from.
         x0 = nets.codebook.sample(actions.shape[0], generator).to(actions.dtype)
         t, d = sample_meanflow_times(
-            actions.shape[0], generator=generator, device=actions.device, time_distribution=self.time_distribution
+            actions.shape[0],
+            generator=generator,
+            device=actions.device,
+            time_distribution=self.time_distribution,
         )
         loss = meanflow_loss(
             lambda x, tt, dd: nets.velocity(x, tt, dd, cond), x0, actions, t, d, self.adaptive_weight_power
@@ -192,7 +195,9 @@ OBJECTIVE_BUILDERS = {
         config.weight_losses_by_batch_share,
     ),
     "flow_matching": lambda config: FlowMatching(),
-    "meanflow": lambda config: MeanFlow(config.meanflow_adaptive_weight_power, config.meanflow_time_distribution),
+    "meanflow": lambda config: MeanFlow(
+        config.meanflow_adaptive_weight_power, config.meanflow_time_distribution
+    ),
 }
 
 
