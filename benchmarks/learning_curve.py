@@ -104,6 +104,11 @@ CONSTANT_LR = (
     "--scheduler.peak_lr=5e-4",
     "--scheduler.decay_lr=5e-4",
 )
+# MeanFlow as its paper samples times, the plugin's default until 2026-12-22, pinned so that its results reproduce.
+MEANFLOW_LOGIT_NORMAL = (
+    "--policy.training_objective=meanflow",
+    "--policy.meanflow_time_distribution=logit_normal",
+)
 VARIANTS = {
     "demo": Variant((), "make demo's settings"),
     "demo_ema": Variant(EMA, "make demo's settings, moving average of the weights"),
@@ -132,11 +137,11 @@ VARIANTS = {
         (*RECIPE, "--policy.training_objective=flow_matching"), "plain flow matching, make demo's recipe"
     ),
     "recipe_meanflow": Variant(
-        (*RECIPE, "--policy.training_objective=meanflow"), "MeanFlow, make demo's recipe"
+        (*RECIPE, *MEANFLOW_LOGIT_NORMAL), "MeanFlow with its paper's logit-normal times, make demo's recipe"
     ),
     # MeanFlow at its own paper's learning rate (and the plugin's default) instead of make demo's 5e-4.
     "recipe_meanflow_lr_1e-4": Variant(
-        (*RECIPE, "--policy.training_objective=meanflow", "--policy.optimizer_lr=1e-4"),
+        (*RECIPE, *MEANFLOW_LOGIT_NORMAL, "--policy.optimizer_lr=1e-4"),
         "MeanFlow at learning rate 1e-4 (its paper's), make demo's recipe",
     ),
     # MeanFlow with its ablation's uniform times, which draw the one-step query's long steps 40x as often.
@@ -157,7 +162,8 @@ VARIANTS = {
         (*ONE_OBS, "--policy.training_objective=flow_matching"), "plain flow matching, Euler at d = 0"
     ),
     "one_obs_meanflow": Variant(
-        (*ONE_OBS, "--policy.training_objective=meanflow"), "MeanFlow's average-velocity objective"
+        (*ONE_OBS, *MEANFLOW_LOGIT_NORMAL),
+        "MeanFlow's average-velocity objective, its paper's logit-normal times",
     ),
     "one_obs_ema_const": Variant(
         (*ONE_OBS, *EMA, *CONSTANT_LR),

@@ -97,8 +97,9 @@ class MsciConfig(PreTrainedConfig):
         meanflow_adaptive_weight_power: MeanFlow's adaptive loss weight: each sample's squared error e is
             weighted by sg(1/(e + 1e-3)^p). MeanFlow uses p = 1; p = 0 is plain MSE.
         meanflow_time_distribution: The distribution MeanFlow's two times (t and the step's end t + d) are
-            drawn from: "logit_normal" (lognorm(-0.4, 1.0), MeanFlow's choice) or "uniform" (its ablation's
-            alternative), which draws the long steps that one-step sampling asks for far more often.
+            drawn from: "uniform" (the alternative in MeanFlow's ablation), which draws the long steps that
+            one-step sampling asks for far more often, or "logit_normal" (lognorm(-0.4, 1.0), MeanFlow's
+            choice).
         num_step_levels: Step sizes for the consistency targets are d = 2^-i for i up to this number
             (7 means d down to 1/128, as in the Shortcut model).
         consistency_fraction: Fraction of each batch that is used for the multi-step consistency loss;
@@ -218,7 +219,7 @@ class MsciConfig(PreTrainedConfig):
     # Shortcut schedule and multi-step consistency.
     training_objective: str = "msci"
     meanflow_adaptive_weight_power: float = 1.0
-    meanflow_time_distribution: str = "logit_normal"
+    meanflow_time_distribution: str = "uniform"
     num_step_levels: int = 7
     consistency_fraction: float = 0.125
     consistency_schedule: str = "4-8-2"

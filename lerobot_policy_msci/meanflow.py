@@ -47,8 +47,9 @@ DEFAULT_LOGIT_MEAN = 0.4
 DEFAULT_LOGIT_STD = 1.0
 # The time distributions of the paper's ablation (its Table 1d): logit-normal (its choice) and
 # uniform, which draws the long steps of one-step sampling far more often (d > 0.8 for 4 % of
-# the pairs, against about 0.1 %).
+# the pairs, against about 0.1 %); uniform is the default (docs/findings.md, 2026-12-22).
 TIME_DISTRIBUTIONS = ("logit_normal", "uniform")
+DEFAULT_TIME_DISTRIBUTION = "uniform"
 # The paper's adaptive weight 1/(‖Δ‖² + c)^p uses c = 1e-3; here ‖Δ‖² is the per-sample
 # mean over elements rather than the sum, so that p = 0 is the plain MSE of the rest of the
 # package.
@@ -62,7 +63,7 @@ def sample_meanflow_times(
     device: torch.device | str = "cpu",
     logit_mean: float = DEFAULT_LOGIT_MEAN,
     logit_std: float = DEFAULT_LOGIT_STD,
-    time_distribution: str = "logit_normal",
+    time_distribution: str = DEFAULT_TIME_DISTRIBUTION,
 ) -> tuple[Tensor, Tensor]:
     """Sample the start time t and step size d of a batch, with t ∈ [0, 1) and d ∈ [0, 1 − t].
 

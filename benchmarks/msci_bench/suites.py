@@ -72,10 +72,11 @@ MAIN_METHODS = {
         nfe_variants(1, 10),
         "plain flow matching, no consistency loss, Euler at d = 0",
     ),
+    # Its paper's logit-normal times, the plugin's default until 2026-12-22, pinned so that its results reproduce.
     "meanflow": Method(
-        ("--policy.training_objective=meanflow", *NO_AGA),
+        ("--policy.training_objective=meanflow", "--policy.meanflow_time_distribution=logit_normal", *NO_AGA),
         nfe_variants(1, 2),
-        "MeanFlow's JVP average-velocity objective on the same UDiT1d",
+        "MeanFlow's JVP average-velocity objective on the same UDiT1d, its paper's logit-normal times",
     ),
     "diffusion": Method(
         (),
