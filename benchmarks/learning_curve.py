@@ -31,7 +31,7 @@ from pathlib import Path
 from msci_bench.overrides import policy_config
 from msci_bench.results import command_line, header_lines, line_chart, write_results
 from msci_bench.runs import BIN, run_logged
-from msci_bench.suites import DIFFUSION_SIZE
+from msci_bench.suites import DIFFUSION_SIZE, MEANFLOW_LOGIT_NORMAL
 from msci_bench.tasks import KITCHEN_ENV_ARGS, KITCHEN_SUBTASKS, TASKS, task_metrics
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
@@ -103,11 +103,6 @@ CONSTANT_LR = (
     "--scheduler.num_decay_steps=1",
     "--scheduler.peak_lr=5e-4",
     "--scheduler.decay_lr=5e-4",
-)
-# MeanFlow as its paper samples times, the plugin's default until 2026-12-22, pinned so that its results reproduce.
-MEANFLOW_LOGIT_NORMAL = (
-    "--policy.training_objective=meanflow",
-    "--policy.meanflow_time_distribution=logit_normal",
 )
 VARIANTS = {
     "demo": Variant((), "make demo's settings"),

@@ -11,7 +11,10 @@ from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
 from lerobot.policies.rtc.configuration_rtc import RTCConfig
 
 from .aga import GRADIENT_MODES
-from .meanflow import TIME_DISTRIBUTIONS as MEANFLOW_TIME_DISTRIBUTIONS
+from .meanflow import (
+    DEFAULT_TIME_DISTRIBUTION as MEANFLOW_DEFAULT_TIME_DISTRIBUTION,
+    TIME_DISTRIBUTIONS as MEANFLOW_TIME_DISTRIBUTIONS,
+)
 from .objectives import OBJECTIVE_BUILDERS
 from .shortcut import CONSISTENCY_SCHEDULES
 from .udit1d import check_udit1d_sizes
@@ -219,7 +222,7 @@ class MsciConfig(PreTrainedConfig):
     # Shortcut schedule and multi-step consistency.
     training_objective: str = "msci"
     meanflow_adaptive_weight_power: float = 1.0
-    meanflow_time_distribution: str = "uniform"
+    meanflow_time_distribution: str = MEANFLOW_DEFAULT_TIME_DISTRIBUTION
     num_step_levels: int = 7
     consistency_fraction: float = 0.125
     consistency_schedule: str = "4-8-2"

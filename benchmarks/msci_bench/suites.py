@@ -52,6 +52,11 @@ DIFFUSION_SIZE = (
 )
 
 NO_AGA = ("--policy.use_aga=false",)
+# MeanFlow as its paper samples times, the plugin's default until 2026-12-22, pinned so that its results reproduce.
+MEANFLOW_LOGIT_NORMAL = (
+    "--policy.training_objective=meanflow",
+    "--policy.meanflow_time_distribution=logit_normal",
+)
 SUM_OVER_J = ("--policy.consistency_loss_reduction=sum",)
 # The paper's training, pinned: msci's defaults leave it (AGA off, L_MC averaged over j).
 PAPER = ("--policy.use_aga=true", *SUM_OVER_J)
@@ -72,9 +77,8 @@ MAIN_METHODS = {
         nfe_variants(1, 10),
         "plain flow matching, no consistency loss, Euler at d = 0",
     ),
-    # Its paper's logit-normal times, the plugin's default until 2026-12-22, pinned so that its results reproduce.
     "meanflow": Method(
-        ("--policy.training_objective=meanflow", "--policy.meanflow_time_distribution=logit_normal", *NO_AGA),
+        (*MEANFLOW_LOGIT_NORMAL, *NO_AGA),
         nfe_variants(1, 2),
         "MeanFlow's JVP average-velocity objective on the same UDiT1d, its paper's logit-normal times",
     ),
