@@ -1,7 +1,8 @@
-"""Learning curves on Kitchen (one subtask, or the four-subtask chain with --num-subtasks 4): success against
-training wall-clock and steps, with the stock CLIs.
+"""Learning curves on Kitchen (one subtask, or the four-subtask chain with --num-subtasks 4) or on LeRobot's PushT
+(--task pusht, state observations): success against training wall-clock and steps, with the stock CLIs.
 
     python benchmarks/learning_curve.py --variants demo fast --seeds 0 1 2 --steps 8000 --save-every 1000
+    python benchmarks/learning_curve.py --task pusht --variants demo_all_frames_state_range --demo-episodes 100
     python benchmarks/learning_curve.py --smoke      # a minute or two; what the test suite runs
 
 Each variant and seed is one `lerobot-train` run (`make demo`'s settings plus the variant's arguments) that
@@ -173,6 +174,9 @@ VARIANTS = {
     ),
 }
 THRESHOLDS = (0.5, 0.8, 0.95)
+# PushT's mean max coverage: the mastery issue's target 3 is 0.9 (Diffusion Policy's state policy scores 0.95).
+COVERAGE_THRESHOLDS = (0.5, 0.8, 0.9)
+PUSHT_TASK = "pusht"
 DEFAULT_EVAL_SEED = 200_000
 # A budget's success is the mean over its last checkpoints, not the best one (Diffusion Policy averages its last 10).
 FINAL_POINTS = 3
@@ -194,16 +198,31 @@ class Budget:
     action_mode: str = DEFAULT_ACTION_MODE  # the demos' and the env's --action-mode
     demo_subtasks: tuple[str, ...] = ()  # msci-record-demos --subtasks, the expert's order (none: random)
     num_subtasks: int = 1  # subtasks an episode asks for: 1 or the four-subtask chain
+    pusht: bool = False  # LeRobot's PushT with state observations instead of Kitchen
 
     @property
     def task(self) -> str:
-        """The benchmark task whose episodes ask for ``num_subtasks`` subtasks."""
+        """The benchmark task: PushT, or the Kitchen task whose episodes ask for ``num_subtasks`` subtasks."""
+        if self.pusht:
+            return PUSHT_TASK
         return next(name for name, count in KITCHEN_SUBTASKS.items() if count == self.num_subtasks)
 
     @property
     def metric(self) -> str:
-        """The success measure: p<num_subtasks>, the fraction of episodes that complete the whole task."""
-        return f"p{self.num_subtasks}"
+        """The success measure: Kitchen's p<num_subtasks> (the fraction of episodes that complete the whole
+        task) or PushT's mean max coverage."""
+        return TASKS[self.task].headline
+
+    @property
+    def thresholds(self) -> tuple[float, ...]:
+        return COVERAGE_THRESHOLDS if self.pusht else THRESHOLDS
+
+    @property
+    def env_args(self) -> tuple[str, ...]:
+        """lerobot-eval's env arguments but the action mode (Kitchen's as before PushT, so cached scores match)."""
+        if self.pusht:
+            return TASKS[PUSHT_TASK].env_args
+        return (*KITCHEN_ENV_ARGS, f"--env.num_subtasks={self.num_subtasks}")
 
 
 SMOKE = Budget(
@@ -391,8 +410,7 @@ def evaluate(
     cmd = [
         str(BIN / "lerobot-eval"),
         f"--policy.path={policy_dir}",
-        *KITCHEN_ENV_ARGS,
-        f"--env.num_subtasks={budget.num_subtasks}",
+        *budget.env_args,
         f"--env.episode_length={budget.episode_length}",
         f"--eval.n_episodes={budget.eval_episodes}",
         f"--eval.batch_size={budget.eval_batch_size}",
@@ -433,6 +451,7 @@ def record_demos(work: Path, budget: Budget) -> Path:
         "action_mode": budget.action_mode,
         "subtasks": list(budget.demo_subtasks),
         "num_subtasks": budget.num_subtasks,
+        "task": "pusht" if budget.pusht else "kitchen",
     }
     recorded = recorded_demo_settings(work)
     if recorded is not None and recorded != settings:
@@ -447,17 +466,9 @@ def record_demos(work: Path, budget: Budget) -> Path:
         run_logged(
             [
                 str(BIN / "msci-record-demos"),
-                "--task",
-                "kitchen",
-                "--num-subtasks",
-                str(budget.num_subtasks),
+                *record_args(budget),
                 "--episodes",
                 str(budget.demo_episodes),
-                "--action-noise",
-                str(budget.demo_action_noise),
-                "--action-mode",
-                budget.action_mode,
-                *(["--subtasks", *budget.demo_subtasks] if budget.demo_subtasks else []),
                 "--root",
                 str(partial),
                 "--repo-id",
@@ -472,14 +483,31 @@ def record_demos(work: Path, budget: Budget) -> Path:
     return root
 
 
+def record_args(budget: Budget) -> list[str]:
+    """msci-record-demos' task arguments for the budget's demos (all but the episodes and the folders)."""
+    if budget.pusht:
+        return list(TASKS[PUSHT_TASK].record_args)
+    return [
+        "--task",
+        "kitchen",
+        "--num-subtasks",
+        str(budget.num_subtasks),
+        "--action-noise",
+        str(budget.demo_action_noise),
+        "--action-mode",
+        budget.action_mode,
+        *(["--subtasks", *budget.demo_subtasks] if budget.demo_subtasks else []),
+    ]
+
+
 def recorded_demo_settings(work: Path) -> dict | None:
     """The settings the work dir's demos were recorded with (None before any were), with the defaults filled in
     for settings that were not options yet when they were recorded (velocity actions, random subtasks, one
-    subtask per episode)."""
+    subtask per episode, Kitchen)."""
     settings_file = work / "demos.json"
     if not settings_file.is_file():
         return None
-    defaults = {"action_mode": DEFAULT_ACTION_MODE, "subtasks": [], "num_subtasks": 1}
+    defaults = {"action_mode": DEFAULT_ACTION_MODE, "subtasks": [], "num_subtasks": 1, "task": "kitchen"}
     return {**defaults, **json.loads(settings_file.read_text())}
 
 
@@ -510,6 +538,12 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--variants", nargs="+", default=["demo", "fast_ema"], choices=sorted(VARIANTS))
+    parser.add_argument(
+        "--task",
+        choices=("kitchen", PUSHT_TASK),
+        default="kitchen",
+        help="Kitchen, or LeRobot's PushT with state observations (success: mean max coverage)",
+    )
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument(
         "--steps",
@@ -612,6 +646,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=RESULTS / "learning_curve" / "kitchen_one_subtask.md")
     parser.add_argument("--smoke", action="store_true")
     args = parser.parse_args(argv)
+    if args.task == PUSHT_TASK:
+        kitchen_only = {
+            "--num-subtasks": (args.num_subtasks, 1),
+            "--demo-subtasks": (tuple(args.demo_subtasks), ()),
+            "--action-mode": (args.action_mode, DEFAULT_ACTION_MODE),
+            "--demo-action-noise": (args.demo_action_noise, 0.0),
+        }
+        for option, (given, default) in kitchen_only.items():
+            if given != default:
+                parser.error(f"{option} is for Kitchen only; --task pusht got {given!r}")
     if args.demo_subtasks:
         try:
             check_subtask_order(args.demo_subtasks, args.num_subtasks)
@@ -629,6 +673,7 @@ def main(argv: list[str] | None = None) -> int:
             demo_subtasks=tuple(args.demo_subtasks),
             num_subtasks=args.num_subtasks,
             episode_length=args.episode_length or SMOKE.episode_length,
+            pusht=args.task == PUSHT_TASK,
         )
         if args.smoke
         else Budget(
@@ -644,6 +689,7 @@ def main(argv: list[str] | None = None) -> int:
             action_mode=args.action_mode,
             demo_subtasks=tuple(args.demo_subtasks),
             num_subtasks=args.num_subtasks,
+            pusht=args.task == PUSHT_TASK,
         )
     )
     if not args.smoke:
@@ -711,10 +757,39 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
     command = command_line(__file__, argv)
     budget = next(iter(budgets.values()))
     metric = budget.metric
-    task_title = "One-subtask Kitchen" if budget.num_subtasks == 1 else "Four-subtask Kitchen chain"
+    task_title = (
+        "PushT (state observations)"
+        if budget.pusht
+        else "One-subtask Kitchen"
+        if budget.num_subtasks == 1
+        else "Four-subtask Kitchen chain"
+    )
     order = " ".join(f"'{name}'" for name in budget.demo_subtasks)
+    demo_count = (
+        f"{demos_kept(args.work_dir / 'demos')} kept of {budget.demo_episodes} scripted-expert episodes"
+    )
+    if budget.pusht:
+        demos_line = (
+            f"demos: {demo_count} requested (`msci-record-demos {' '.join(record_args(budget))}`; it keeps "
+            "the successful ones)"
+        )
+    else:
+        demos_line = (
+            f"demos: {demo_count} requested (`msci-record-demos --num-subtasks {budget.num_subtasks} "
+            f"--action-noise {budget.demo_action_noise} --action-mode {budget.action_mode}"
+            + (f" --subtasks {order}" if order else "")
+            + "`; it keeps the successful ones; every demo does "
+            + (
+                f"the {' then the '.join(budget.demo_subtasks[: budget.num_subtasks])}"
+                if order
+                else "a random one of the four subtasks"
+                if budget.num_subtasks == 1
+                else f"{budget.num_subtasks} subtasks in a random order"
+            )
+            + ")"
+        )
     lines = header_lines(
-        f"Learning curves: {task_title[0].lower()}{task_title[1:]}, {metric} at 1 NFE",
+        f"Learning curves: {task_title if budget.pusht else task_title[0].lower() + task_title[1:]}, {metric} at 1 NFE",
         args.smoke,
         command,
         [
@@ -727,19 +802,7 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
             f"data-loading worker(s), {args.threads} torch thread(s) per process, device {budget.device}, "
             f"{args.train_jobs} training(s) at a time (a checkpoint's minutes include whatever else ran on the "
             "machine meanwhile)",
-            f"demos: {demos_kept(args.work_dir / 'demos')} kept of {budget.demo_episodes} scripted-expert episodes "
-            f"requested (`msci-record-demos --num-subtasks {budget.num_subtasks} --action-noise "
-            f"{budget.demo_action_noise} --action-mode {budget.action_mode}"
-            + (f" --subtasks {order}" if order else "")
-            + "`; it keeps the successful ones; every demo does "
-            + (
-                f"the {' then the '.join(budget.demo_subtasks[: budget.num_subtasks])}"
-                if order
-                else "a random one of the four subtasks"
-                if budget.num_subtasks == 1
-                else f"{budget.num_subtasks} subtasks in a random order"
-            )
-            + ")",
+            demos_line,
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "
             f"--seed {args.eval_seed} + training seed; training seeds {seeds}",
             "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",
@@ -776,6 +839,17 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
             raw.setdefault(label, {})[step] = [{"seed": r[2], "minutes": r[0], **r[3]} for r in rows]
         curves_minutes[label] = (xs_m, means, stds)
         curves_steps[label] = (xs_s, means, stds)
+    if budget.pusht:  # gym-pusht's success: coverage above 0.95 at some step
+        lines += [
+            "",
+            "## Episodes that succeed (coverage above 0.95) per checkpoint, mean over seeds",
+            "",
+            "| variant | step | success |",
+            "|---|---|---|",
+        ]
+        for label, by_step in raw.items():
+            for step, rows in sorted(by_step.items()):
+                lines.append(f"| {label} | {step} | {statistics.fmean(r['success'] for r in rows):.2f} |")
     if budget.num_subtasks > 1:  # how far along the chain the policies get
         ks = range(1, budget.num_subtasks + 1)
         lines += [
@@ -795,16 +869,16 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
         "it)",
         "",
         "| variant | "
-        + " | ".join(f"{metric} ≥ {t}" for t in THRESHOLDS)
+        + " | ".join(f"{metric} ≥ {t}" for t in budget.thresholds)
         + f" | {metric}, mean of the last (up to) {FINAL_POINTS} "
         "checkpoints |",
-        "|---|" + "---|" * (len(THRESHOLDS) + 1),
+        "|---|" + "---|" * (len(budget.thresholds) + 1),
     ]
     for label in labels:
         xs, means, _ = curves_minutes[label]
         budget_minutes = max(xs) if xs else 0.0
         curve = list(zip(xs, curves_steps[label][0], means, strict=True))
-        cells = [time_to(curve, t) for t in THRESHOLDS]
+        cells = [time_to(curve, t) for t in budget.thresholds]
         lines.append(
             f"| {label} | "
             + " | ".join(

@@ -654,6 +654,29 @@ def test_learning_curve_smoke_on_the_four_subtask_chain_in_a_fixed_order(tmp_pat
     assert not (tmp_path / "short").exists()
 
 
+def test_learning_curve_smoke_on_pusht_records_trains_and_scores_coverage(tmp_path):
+    import learning_curve
+
+    work, out = tmp_path / "work", tmp_path / "pusht.md"
+    argv = ["--smoke", "--task", "pusht", "--variants", "one_obs", "--work-dir", str(work), "--out", str(out)]
+    assert learning_curve.main(argv) == 0
+    assert json.loads((work / "demos.json").read_text())["task"] == "pusht"
+    info = json.loads((work / "demos" / "meta" / "info.json").read_text())
+    assert "observation.environment_state" in info["features"]
+    result = json.loads((work / "eval" / "one_obs" / "seed0" / "000004" / "eval_result.json").read_text())
+    assert "--env.type=pusht" in result["command"] and 0.0 <= result["max_coverage"] <= 0.95
+    text = out.read_text()
+    assert "PushT (state observations), max_coverage at 1 NFE" in text
+    assert "| max_coverage ≥ 0.9 |" in text and "| one_obs | 4 | " in text
+    assert "--task pusht --obs-type environment_state_agent_pos" in text
+    # Kitchen's options are refused for PushT, and Kitchen demos are not reused for it.
+    with pytest.raises(SystemExit):
+        learning_curve.main([*argv, "--num-subtasks", "4"])
+    kitchen = ["--smoke", "--variants", "one_obs", "--work-dir", str(work), "--out", str(out)]
+    with pytest.raises(SystemExit, match="holds demos recorded with"):
+        learning_curve.main(kitchen)
+
+
 def test_inference_settings_smoke_scores_one_checkpoint_under_each_setting(tmp_path):
     import inference_settings
 
