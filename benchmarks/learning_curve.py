@@ -117,6 +117,11 @@ VARIANTS = {
         RECIPE,
         "make demo's settings, every frame, state ranges of at least 0.05",
     ),
+    # Diffusion Policy's replanning: 8 actions of each chunk before the next (n_action_steps only sets inference).
+    "recipe_chunk8": Variant(
+        (*RECIPE, "--policy.n_action_steps=8"),
+        "make demo's recipe (every frame, state ranges of at least 0.05), 8 actions of each chunk executed",
+    ),
     "demo_all_frames_ema": Variant(
         (*ALL_FRAMES, *EMA), "make demo's settings, every frame, moving average of the weights"
     ),
@@ -666,6 +671,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(
                 f"--{option.replace('_', '-')}: give one value, or one per variant ({len(args.variants)})"
             )
+    pusht = args.task == PUSHT_TASK
     budget = (
         replace(
             SMOKE,
@@ -673,7 +679,7 @@ def main(argv: list[str] | None = None) -> int:
             demo_subtasks=tuple(args.demo_subtasks),
             num_subtasks=args.num_subtasks,
             episode_length=args.episode_length or SMOKE.episode_length,
-            pusht=args.task == PUSHT_TASK,
+            pusht=pusht,
         )
         if args.smoke
         else Budget(
@@ -689,7 +695,7 @@ def main(argv: list[str] | None = None) -> int:
             action_mode=args.action_mode,
             demo_subtasks=tuple(args.demo_subtasks),
             num_subtasks=args.num_subtasks,
-            pusht=args.task == PUSHT_TASK,
+            pusht=pusht,
         )
     )
     if not args.smoke:
@@ -757,13 +763,7 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
     command = command_line(__file__, argv)
     budget = next(iter(budgets.values()))
     metric = budget.metric
-    task_title = (
-        "PushT (state observations)"
-        if budget.pusht
-        else "One-subtask Kitchen"
-        if budget.num_subtasks == 1
-        else "Four-subtask Kitchen chain"
-    )
+    task_title = TASKS[budget.task].title
     order = " ".join(f"'{name}'" for name in budget.demo_subtasks)
     demo_count = (
         f"{demos_kept(args.work_dir / 'demos')} kept of {budget.demo_episodes} scripted-expert episodes"
@@ -789,7 +789,7 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
             + ")"
         )
     lines = header_lines(
-        f"Learning curves: {task_title if budget.pusht else task_title[0].lower() + task_title[1:]}, {metric} at 1 NFE",
+        f"Learning curves: {task_title}, {metric} at 1 NFE",
         args.smoke,
         command,
         [

@@ -17,6 +17,7 @@ class Task:
     env_args: tuple[str, ...]
     headline: str  # the metric on the success-vs-NFE plot
     episode_length: int
+    title: str  # the task in a results heading, lower case unless a name
     lr: float = 5e-4  # --lr's default for the task
 
 
@@ -31,11 +32,15 @@ KITCHEN_ENV_ARGS = (
 # The Kitchen tasks and the subtasks an episode needs (the metrics are p1..p<that>).
 KITCHEN_SUBTASKS = {"kitchen": len(SUBTASKS), "kitchen_one_subtask": 1}
 TASKS = {
-    "kitchen": Task(("--task", "kitchen"), KITCHEN_ENV_ARGS, "p4", 450),
+    "kitchen": Task(("--task", "kitchen"), KITCHEN_ENV_ARGS, "p4", 450, "four-subtask Kitchen chain"),
     # Any one of the four subtasks, the expert's random pick: `make demo`'s task. At the CPU budgets measured
     # the four-subtask chain leaves every method at p2 near 0, so only its p1 tells them apart.
     "kitchen_one_subtask": Task(
-        ("--task", "kitchen", "--num-subtasks", "1"), (*KITCHEN_ENV_ARGS, "--env.num_subtasks=1"), "p1", 200
+        ("--task", "kitchen", "--num-subtasks", "1"),
+        (*KITCHEN_ENV_ARGS, "--env.num_subtasks=1"),
+        "p1",
+        200,
+        "one-subtask Kitchen",
     ),
     # Plotted by mean max coverage: at the budgets measured no PushT policy succeeds (coverage > 0.95), and
     # coverage still tells them apart.
@@ -44,6 +49,7 @@ TASKS = {
         ("--env.type=pusht", "--env.obs_type=environment_state_agent_pos", "--eval.use_async_envs=false"),
         "max_coverage",
         300,
+        "PushT (state observations)",
     ),
     # lr 1e-4 (msci's default): at 5e-4 the camera's ResNet-18, trained from scratch, maps every image to the
     # same features within 250 steps and never recovers
@@ -53,6 +59,7 @@ TASKS = {
         ("--env.type=msci_tactile_place", "--eval.use_async_envs=false"),
         "success",
         200,
+        "tactile place",
         lr=1e-4,
     ),
 }
