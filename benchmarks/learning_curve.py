@@ -39,6 +39,7 @@ from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
 from lerobot_policy_msci.envs.kitchen import ACTION_MODES, DEFAULT_ACTION_MODE, SUBTASKS, check_subtask_order
+from lerobot_policy_msci.envs.pusht_expert import PUSHT_TOP_K
 
 RESULTS = Path(__file__).parent / "results"
 # `make demo`'s lerobot-train settings (examples/demo.sh) until 2026-12-19, the base of every variant, so that the
@@ -204,6 +205,7 @@ class Budget:
     demo_subtasks: tuple[str, ...] = ()  # msci-record-demos --subtasks, the expert's order (none: random)
     num_subtasks: int = 1  # subtasks an episode asks for: 1 or the four-subtask chain
     pusht: bool = False  # LeRobot's PushT with state observations instead of Kitchen
+    demo_expert_top_k: int = PUSHT_TOP_K  # PushT: msci-record-demos --expert-top-k
 
     @property
     def task(self) -> str:
@@ -457,6 +459,7 @@ def record_demos(work: Path, budget: Budget) -> Path:
         "subtasks": list(budget.demo_subtasks),
         "num_subtasks": budget.num_subtasks,
         "task": "pusht" if budget.pusht else "kitchen",
+        **({"expert_top_k": budget.demo_expert_top_k} if budget.pusht else {}),
     }
     recorded = recorded_demo_settings(work)
     if recorded is not None and recorded != settings:
@@ -491,7 +494,12 @@ def record_demos(work: Path, budget: Budget) -> Path:
 def record_args(budget: Budget) -> list[str]:
     """msci-record-demos' task arguments for the budget's demos (all but the episodes and the folders)."""
     if budget.pusht:
-        return list(TASKS[PUSHT_TASK].record_args)
+        # Named only when not the default, so that the demos recorded before the option existed are reused.
+        top_k = budget.demo_expert_top_k
+        return [
+            *TASKS[PUSHT_TASK].record_args,
+            *(["--expert-top-k", str(top_k)] if top_k != PUSHT_TOP_K else []),
+        ]
     return [
         "--task",
         "kitchen",
@@ -513,7 +521,10 @@ def recorded_demo_settings(work: Path) -> dict | None:
     if not settings_file.is_file():
         return None
     defaults = {"action_mode": DEFAULT_ACTION_MODE, "subtasks": [], "num_subtasks": 1, "task": "kitchen"}
-    return {**defaults, **json.loads(settings_file.read_text())}
+    settings = {**defaults, **json.loads(settings_file.read_text())}
+    if settings["task"] == PUSHT_TASK:
+        settings.setdefault("expert_top_k", PUSHT_TOP_K)
+    return settings
 
 
 def demos_action_mode(work: Path) -> str:
@@ -572,6 +583,13 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="Gaussian noise on the actions the expert executes while recording, the recorded actions "
         "staying its own (DART; msci-record-demos --action-noise)",
+    )
+    parser.add_argument(
+        "--demo-expert-top-k",
+        type=int,
+        default=PUSHT_TOP_K,
+        help="PushT: the planner picks at random among its best this many pushes (msci-record-demos "
+        "--expert-top-k; 1: always the best)",
     )
     parser.add_argument(
         "--action-mode",
@@ -661,6 +679,10 @@ def main(argv: list[str] | None = None) -> int:
         for option, (given, default) in kitchen_only.items():
             if given != default:
                 parser.error(f"{option} is for Kitchen only; --task pusht got {given!r}")
+    elif args.demo_expert_top_k != PUSHT_TOP_K:
+        parser.error(
+            f"--demo-expert-top-k is for PushT only; --task {args.task} got {args.demo_expert_top_k}"
+        )
     if args.demo_subtasks:
         try:
             check_subtask_order(args.demo_subtasks, args.num_subtasks)
@@ -680,6 +702,7 @@ def main(argv: list[str] | None = None) -> int:
             num_subtasks=args.num_subtasks,
             episode_length=args.episode_length or SMOKE.episode_length,
             pusht=pusht,
+            demo_expert_top_k=args.demo_expert_top_k,
         )
         if args.smoke
         else Budget(
@@ -696,6 +719,7 @@ def main(argv: list[str] | None = None) -> int:
             demo_subtasks=tuple(args.demo_subtasks),
             num_subtasks=args.num_subtasks,
             pusht=pusht,
+            demo_expert_top_k=args.demo_expert_top_k,
         )
     )
     if not args.smoke:

@@ -675,6 +675,13 @@ def test_learning_curve_smoke_on_pusht_records_trains_and_scores_coverage(tmp_pa
     kitchen = ["--smoke", "--variants", "one_obs", "--work-dir", str(work), "--out", str(out)]
     with pytest.raises(SystemExit, match="holds demos recorded with"):
         learning_curve.main(kitchen)
+    # The planner's top_k is a demo setting: other demos are not reused for it, and Kitchen refuses it.
+    with pytest.raises(SystemExit, match="holds demos recorded with"):
+        learning_curve.main([*argv, "--demo-expert-top-k", "1"])
+    with pytest.raises(SystemExit):
+        learning_curve.main([*kitchen, "--demo-expert-top-k", "1"])
+    top_1 = learning_curve.Budget(4, 2, 4, 2, 1, 1, 0, pusht=True, demo_expert_top_k=1)
+    assert learning_curve.record_args(top_1)[-2:] == ["--expert-top-k", "1"]
 
 
 def test_inference_settings_smoke_scores_one_checkpoint_under_each_setting(tmp_path):

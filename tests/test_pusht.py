@@ -44,6 +44,24 @@ def test_pusht_features_for_the_state_variant():
         pusht_features("pixels", (96, 96, 3))
 
 
+def test_expert_top_k_reaches_the_planner_and_is_validated(tmp_path, monkeypatch):
+    """--expert-top-k is the planner's top_k (1: it always executes its best push); below 1 is refused."""
+    from lerobot_policy_msci.envs import record_demos
+
+    built, planner_class = [], record_demos.PushTPlannerExpert
+
+    def planner(rng, **kwargs):
+        built.append(kwargs)
+        return planner_class(rng, **kwargs)
+
+    monkeypatch.setattr(record_demos, "PushTPlannerExpert", planner)
+    summary = record_demos.record_pusht(tmp_path / "top1", "local/top1", episodes=1, expert_top_k=1)
+    assert built == [{"top_k": 1}] and summary.kept == 1, summary
+    with pytest.raises(SystemExit):
+        record_demos.main(["--task", "pusht", "--expert-top-k", "0", "--root", str(tmp_path / "zero")])
+    assert not (tmp_path / "zero").exists()
+
+
 def test_lerobot_eval_runs_a_trained_msci_on_pusht(demos, tmp_path):
     root, _ = demos
     run = partial(run_cli, cwd=tmp_path, env={"HF_LEROBOT_HOME": str(tmp_path / "home")}, timeout=600)

@@ -46,6 +46,8 @@ OUTLINE = np.array(
 )
 T_COG_LOCAL = np.array([0.0, 45.0])  # body.center_of_gravity set by add_tee
 T_MAX_RADIUS = 77.0  # max distance of the outline from the CoG
+# The best pushes the planner picks among at random, so that its demos are multimodal (1: always the best).
+PUSHT_TOP_K = 4
 
 
 def _rot(a: float) -> np.ndarray:
@@ -167,7 +169,7 @@ class PushTPlannerExpert:
         self,
         rng: np.random.Generator,
         n_candidates: int = 48,
-        top_k: int = 4,
+        top_k: int = PUSHT_TOP_K,
         tie_tol: float = 0.3,
         approach_speed: float = 30.0,  # px per env step while travelling
         push_speed: float = 10.0,  # px per env step while pushing

@@ -30,6 +30,7 @@ from .kitchen import (
     check_action_mode,
     check_subtask_order,
 )
+from .pusht_expert import PUSHT_TOP_K, PushTPlannerExpert
 
 
 @dataclass
@@ -217,13 +218,13 @@ def pusht_features(obs_type: str, image_shape: tuple[int, int, int]) -> dict:
     return features
 
 
-def run_pusht_expert(env, seed: int, rng: np.random.Generator) -> tuple[list[dict], dict]:
-    """One planner episode; returns its frames (LeRobot feature names) and the final info with the
-    episode's ``max_coverage`` added."""
-    from .pusht_expert import PushTPlannerExpert
-
+def run_pusht_expert(
+    env, seed: int, rng: np.random.Generator, top_k: int = PUSHT_TOP_K
+) -> tuple[list[dict], dict]:
+    """One planner episode (``top_k``: the best pushes it picks among at random); returns its frames (LeRobot
+    feature names) and the final info with the episode's ``max_coverage`` added."""
     obs, _ = env.reset(seed=seed)
-    expert = PushTPlannerExpert(rng)
+    expert = PushTPlannerExpert(rng, top_k=top_k)
     frames, max_coverage = [], 0.0
     while True:
         action = expert.act(env)
@@ -246,8 +247,10 @@ def record_pusht(
     seed: int = 0,
     obs_type: str = "pixels_agent_pos",
     episode_length: int = 300,
+    expert_top_k: int = PUSHT_TOP_K,
 ) -> RecordingSummary:
-    """Demos for LeRobot's built-in ``pusht`` env type, made exactly as ``lerobot-eval`` makes that env."""
+    """Demos for LeRobot's built-in ``pusht`` env type, made exactly as ``lerobot-eval`` makes that env; the
+    planner picks among its ``expert_top_k`` best pushes."""
     import gym_pusht  # noqa: F401  (registers gym_pusht/PushT-v0)
     import gymnasium as gym
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -265,7 +268,8 @@ def record_pusht(
         robot_type="pusht",
         use_videos=False,
     )
-    return _record_successes(env, dataset, run_pusht_expert, episodes, seed, PUSHT_TASK, "pusht planner")
+    run_expert = functools.partial(run_pusht_expert, top_k=expert_top_k)
+    return _record_successes(env, dataset, run_expert, episodes, seed, PUSHT_TASK, "pusht planner")
 
 
 TACTILE_STATE_NAMES = ["x", "y", "z", "opening"]
@@ -401,6 +405,12 @@ def main(argv: list[str] | None = None) -> int:
         help="pusht only",
     )
     parser.add_argument(
+        "--expert-top-k",
+        type=int,
+        default=PUSHT_TOP_K,
+        help="pusht only: the planner picks at random among its best this many pushes (1: always the best)",
+    )
+    parser.add_argument(
         "--observation-size",
         type=int,
         default=96,
@@ -409,6 +419,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    if args.expert_top_k < 1:
+        parser.error(f"--expert-top-k must be >= 1, got {args.expert_top_k}")
     repo_id = args.repo_id or f"local/msci_{args.task}"
     if args.task == "kitchen":
         summary = record_kitchen(
@@ -425,7 +437,13 @@ def main(argv: list[str] | None = None) -> int:
         )
     elif args.task == "pusht":
         summary = record_pusht(
-            args.root, repo_id, args.episodes, args.seed, args.obs_type, args.episode_length or 300
+            args.root,
+            repo_id,
+            args.episodes,
+            args.seed,
+            args.obs_type,
+            args.episode_length or 300,
+            args.expert_top_k,
         )
     else:
         summary = record_tactile_place(
