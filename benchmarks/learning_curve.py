@@ -315,12 +315,22 @@ def train_command(variant: Variant, seed: int, demos: Path, run_dir: Path, budge
 
 
 def train(
-    name: str, variant: Variant, seed: int, demos: Path, work: Path, budget: Budget, threads: int
+    name: str,
+    variant: Variant,
+    seed: int,
+    demos: Path,
+    work: Path,
+    budget: Budget,
+    threads: int,
+    resume: bool = True,
 ) -> dict:
-    """Train (or resume, or reuse) one run; returns {step: training seconds until that checkpoint}."""
+    """Train (or resume, or reuse) one run; returns {step: training seconds until that checkpoint}. Without
+    ``resume`` an unfinished run is left where it stopped and only its complete checkpoints are returned."""
     run_dir = work / "train" / name / f"seed{seed}"
     timing_file = run_dir.parent / f"seed{seed}.timing.json"
     cmd = train_command(variant, seed, demos, run_dir, budget)
+    if not resume and not timing_file.is_file():
+        raise SystemExit(f"--eval-only: {run_dir} has not been trained; run without --eval-only first")
     timing = (
         json.loads(timing_file.read_text()) if timing_file.is_file() else {"command": cmd, "segments": []}
     )
@@ -331,7 +341,7 @@ def train(
         )
     recover_interrupted_segments(timing, run_dir)
     resume_step = drop_partial_checkpoints(run_dir)
-    if resume_step != budget.steps:
+    if resume and resume_step != budget.steps:
         if resume_step is None:
             shutil.rmtree(run_dir, ignore_errors=True)
             run_cmd = cmd
@@ -665,10 +675,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--train-only", action="store_true", help="train (or resume) every run, evaluate nothing"
     )
+    parser.add_argument(
+        "--eval-only",
+        action="store_true",
+        help="score the checkpoints the runs have, train nothing (an unfinished run is reported as far as it got)",
+    )
     parser.add_argument("--work-dir", type=Path, default=Path("outputs/learning_curve"))
     parser.add_argument("--out", type=Path, default=RESULTS / "learning_curve" / "kitchen_one_subtask.md")
     parser.add_argument("--smoke", action="store_true")
     args = parser.parse_args(argv)
+    if args.eval_only and args.train_only:
+        parser.error("--eval-only and --train-only exclude each other")
     if args.task == PUSHT_TASK:
         kitchen_only = {
             "--num-subtasks": (args.num_subtasks, 1),
@@ -738,7 +755,9 @@ def main(argv: list[str] | None = None) -> int:
 
     def train_run(run: tuple[str, int]) -> dict:
         name, seed = run
-        return train(name, VARIANTS[name], seed, demos, args.work_dir, budgets[name], args.threads)
+        return train(
+            name, VARIANTS[name], seed, demos, args.work_dir, budgets[name], args.threads, not args.eval_only
+        )
 
     # Seed by seed: with --train-jobs equal to the number of variants, a seed's variants share the machine alike.
     trainings = [(name, seed) for seed in args.seeds for name in args.variants]
@@ -777,11 +796,23 @@ def main(argv: list[str] | None = None) -> int:
     for (label, seed, step, _), result in zip(jobs, results, strict=True):
         name = label.split(" ")[0]
         points.setdefault((label, seed), []).append((step, runs[(name, seed)][step] / 60, result))
-    write_report(args, budgets, points, argv)
+    unfinished = {
+        run: max(seconds, default=0)
+        for run, seconds in runs.items()
+        if max(seconds, default=0) < budgets[run[0]].steps
+    }
+    write_report(args, budgets, points, argv, unfinished)
     return 0
 
 
-def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str] | None) -> None:
+def write_report(
+    args,
+    budgets: dict[str, Budget],
+    points: dict,
+    argv: list[str] | None,
+    unfinished: dict[tuple[str, int], int],
+) -> None:
+    """The results file; ``unfinished`` gives the newest checkpoint of each run that stopped short of its steps."""
     labels = list(dict.fromkeys(label for label, _ in points))
     seeds = sorted({seed for _, seed in points})
     command = command_line(__file__, argv)
@@ -830,6 +861,17 @@ def write_report(args, budgets: dict[str, Budget], points: dict, argv: list[str]
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "
             f"--seed {args.eval_seed} + training seed; training seeds {seeds}",
             "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",
+            *(
+                [
+                    "unfinished (--eval-only; scored as far as trained): "
+                    + "; ".join(
+                        f"{name} seed {seed} to step {step} of {budgets[name].steps}"
+                        for (name, seed), step in sorted(unfinished.items())
+                    )
+                ]
+                if unfinished
+                else []
+            ),
         ],
     )
     lines += ["| variant | lerobot-train arguments added |", "|---|---|"]

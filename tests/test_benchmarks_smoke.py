@@ -552,8 +552,9 @@ def test_line_chart_dodges_only_the_points_that_series_share_and_keeps_their_ord
 
 def test_learning_curve_smoke_trains_resumes_and_scores_average_and_online_weights(tmp_path):
     """Two Kitchen demos, one 4-step lerobot-train run with a checkpoint every 2 steps and the weight average,
-    each checkpoint scored with lerobot-eval, the last ones also with the online weights; then a cut-off run
-    resumes from its last complete checkpoint, its half-written one deleted, not reused."""
+    each checkpoint scored with lerobot-eval, the last ones also with the online weights; then a cut-off run is
+    scored as far as it got without training (--eval-only), and resumes from its last complete checkpoint, its
+    half-written one deleted, not reused."""
     import learning_curve
 
     work, out = tmp_path / "work", tmp_path / "curve.md"
@@ -582,6 +583,16 @@ def test_learning_curve_smoke_trains_resumes_and_scores_average_and_online_weigh
     saved = json.loads(timing.read_text())
     saved["segments"][0]["checkpoints"].pop("4")
     timing.write_text(json.dumps(saved))
+    # --eval-only scores what is there and trains nothing: the half-written checkpoint goes, none replaces it.
+    assert learning_curve.main([*argv, "--eval-only"]) == 0
+    assert (
+        not (run / "checkpoints" / "000004").exists() and len(json.loads(timing.read_text())["segments"]) == 1
+    )
+    text = out.read_text()
+    assert "| fast_ema | 2 |" in text and "| fast_ema | 4 |" not in text
+    assert "unfinished (--eval-only; scored as far as trained): fast_ema seed 0 to step 2 of 4" in text
+    with pytest.raises(SystemExit, match="has not been trained"):
+        learning_curve.main([*argv, "--eval-only", "--seeds", "1"])
     assert learning_curve.main([*argv, "--train-only"]) == 0
     assert learning_curve.is_complete_checkpoint(run / "checkpoints" / "000004")
     assert (run / "checkpoints" / "last").resolve().name == "000004"
