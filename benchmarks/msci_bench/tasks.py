@@ -33,8 +33,8 @@ KITCHEN_ENV_ARGS = (
 KITCHEN_SUBTASKS = {"kitchen": len(SUBTASKS), "kitchen_one_subtask": 1}
 TASKS = {
     "kitchen": Task(("--task", "kitchen"), KITCHEN_ENV_ARGS, "p4", 450, "four-subtask Kitchen chain"),
-    # Any one of the four subtasks, the expert's random pick: `make demo`'s task. At the CPU budgets measured
-    # the four-subtask chain leaves every method at p2 near 0, so only its p1 tells them apart.
+    # Any one of the four subtasks, the expert's random pick: `make demo`'s task. At the suites' budgets the
+    # four-subtask chain leaves every method at p2 near 0, so only its p1 tells them apart.
     "kitchen_one_subtask": Task(
         ("--task", "kitchen", "--num-subtasks", "1"),
         (*KITCHEN_ENV_ARGS, "--env.num_subtasks=1"),
@@ -42,8 +42,8 @@ TASKS = {
         200,
         "one-subtask Kitchen",
     ),
-    # Plotted by mean max coverage: at the budgets measured no PushT policy succeeds (coverage > 0.95), and
-    # coverage still tells them apart.
+    # Plotted by mean max coverage: few PushT episodes succeed (coverage > 0.95) at the budgets measured, and
+    # coverage still tells policies apart.
     "pusht": Task(
         ("--task", "pusht", "--obs-type", "environment_state_agent_pos"),
         ("--env.type=pusht", "--env.obs_type=environment_state_agent_pos", "--eval.use_async_envs=false"),
