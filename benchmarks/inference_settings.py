@@ -3,16 +3,18 @@
     python benchmarks/inference_settings.py --variant demo --seeds 0 1 2 --step 2800 --work-dir /tmp/msci_work/lc
     python benchmarks/inference_settings.py --smoke      # a minute or two; what the test suite runs
 
-The checkpoints are those of `benchmarks/learning_curve.py` (same --work-dir, trained first with it). Each is
-scored by lerobot-eval under every setting on the same evaluation seed (200,000 + training seed, never used
-to choose settings), so the settings see the same start states: a paired comparison that needs no training.
-The settings are lerobot-eval overrides of the checkpoint's config; "as_trained" is the checkpoint's own and
-reuses the learning curve's evaluation. Writes `<out>.md`, `<out>.json` and a PNG bar chart.
+The checkpoints are those of `benchmarks/learning_curve.py` (same --work-dir, trained first with it), on the task
+its demos were recorded for (one-subtask Kitchen, the four-subtask chain or PushT). Each is scored by lerobot-eval
+under every setting on the same evaluation seed (--eval-seed + training seed), so the settings see the same start
+states: a paired comparison that needs no training. The settings are lerobot-eval overrides of the checkpoint's
+config; "as_trained" is the checkpoint's own and reuses the learning curve's evaluation on that seed. Writes
+`<out>.md`, `<out>.json` and a PNG bar chart.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
@@ -20,13 +22,15 @@ from pathlib import Path
 
 import learning_curve
 from msci_bench.results import bar_chart, command_line, header_lines, write_results
-from msci_bench.stats import one_sided_fisher_p
+from msci_bench.stats import one_sided_fisher_p, one_sided_sign_p
+from msci_bench.tasks import MEAN_METRICS, TASKS, pusht_max_coverage, task_metrics
 from tqdm import tqdm
 
-OUT = Path(__file__).parent / "results" / "inference_settings" / "kitchen_one_subtask.md"
+RESULTS = Path(__file__).parent / "results" / "inference_settings"
 SETTINGS = {
     "as_trained": ((), "the checkpoint's own settings"),
     "chunk8": (("--policy.n_action_steps=8",), "8 actions of each chunk"),
+    "chunk4": (("--policy.n_action_steps=4",), "4 actions of each chunk"),
     "chunk2": (("--policy.n_action_steps=2",), "2 actions of each chunk"),
     "chunk1": (("--policy.n_action_steps=1",), "a new chunk every step, its first action"),
     "ensemble": (
@@ -36,6 +40,63 @@ SETTINGS = {
     "nfe2": (("--policy.num_inference_steps=2",), "2 Euler steps of size 1/2 instead of msci's one step"),
     "nfe4": (("--policy.num_inference_steps=4",), "4 Euler steps of size 1/4 instead of msci's one step"),
 }
+
+
+def evaluation_budget(work: Path, smoke: bool, eval_episodes: int) -> learning_curve.Budget:
+    """The learning curve's evaluation budget for the task and action mode the work dir's demos were recorded
+    with, so that "as_trained" reuses its scores."""
+    demos = learning_curve.recorded_demo_settings(work)
+    if demos is None:
+        raise SystemExit(
+            f"{work} holds no demos (demos.json): train its checkpoints with benchmarks/learning_curve.py"
+        )
+    base = (
+        learning_curve.SMOKE
+        if smoke
+        else learning_curve.Budget(0, 0, 0, 0, eval_episodes, min(10, eval_episodes), 0)
+    )
+    budget = replace(
+        base,
+        action_mode=demos["action_mode"],
+        num_subtasks=demos["num_subtasks"],
+        pusht=demos["task"] == learning_curve.PUSHT_TASK,
+    )
+    return budget if smoke else replace(budget, episode_length=TASKS[budget.task].episode_length)
+
+
+def one_sided_p(task: str, metric: str, setting: list[dict], as_trained: list[dict]) -> str:
+    """Whether a setting scores higher or lower than as_trained beyond luck: Fisher's exact test on the episodes
+    that succeed, or for a mean over episodes a sign test over the episodes paired by start state."""
+    if metric in MEAN_METRICS:
+        pairs = [
+            (a, b)
+            for s, t in zip(setting, as_trained, strict=True)
+            for a, b in zip(pusht_max_coverage(s), pusht_max_coverage(t), strict=True)
+        ]
+        wins, losses = sum(a > b for a, b in pairs), sum(a < b for a, b in pairs)
+        better = wins >= losses
+        p = one_sided_sign_p(wins, losses) if better else one_sided_sign_p(losses, wins)
+        return f"{p:.3f} ({'higher' if better else 'lower'}; {wins} / {losses} episodes)"
+
+    def reached(infos: list[dict]) -> tuple[int, int]:  # (episodes that reach the metric, episodes)
+        episodes = [len(episode_successes(info)) for info in infos]
+        counts = [
+            round(task_metrics(task, info)[metric] * n) for info, n in zip(infos, episodes, strict=True)
+        ]
+        return sum(counts), sum(episodes)
+
+    (successes, episodes), (base_successes, base_episodes) = reached(setting), reached(as_trained)
+    better = successes >= base_successes * episodes / base_episodes
+    p = (
+        one_sided_fisher_p(successes, episodes, base_successes, base_episodes)
+        if better
+        else one_sided_fisher_p(base_successes, base_episodes, successes, episodes)
+    )
+    return f"{p:.3f} ({'higher' if better else 'lower'})"
+
+
+def episode_successes(eval_info: dict) -> list[bool]:
+    return [bool(s) for entry in eval_info["per_task"] for s in entry["metrics"]["successes"]]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,12 +109,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
     parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument(
-        "--eval-seed", type=int, default=200_000, help="evaluation seed base; + the training seed"
+        "--eval-seed",
+        type=int,
+        default=learning_curve.DEFAULT_EVAL_SEED,
+        help="evaluation seed base; + the training seed",
     )
     parser.add_argument("--threads", type=int, default=1, help="torch threads of each evaluation")
     parser.add_argument("--eval-jobs", type=int, default=2, help="evaluations run at once")
     parser.add_argument("--work-dir", type=Path, default=Path("outputs/learning_curve"))
-    parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument(
+        "--out", type=Path, help="results file (default: results/inference_settings/<task>.md)"
+    )
     parser.add_argument("--smoke", action="store_true")
     args = parser.parse_args(argv)
     if args.smoke:
@@ -69,12 +135,10 @@ def main(argv: list[str] | None = None) -> int:
                 str(args.work_dir),
             ]
         )
-        budget, args.step = learning_curve.SMOKE, learning_curve.SMOKE.steps
-    else:
-        budget = learning_curve.Budget(
-            args.step, args.step, 64, 80, args.eval_episodes, min(10, args.eval_episodes), 1
-        )
-    budget = replace(budget, action_mode=learning_curve.demos_action_mode(args.work_dir))
+        args.step = learning_curve.SMOKE.steps
+    budget = evaluation_budget(args.work_dir, args.smoke, args.eval_episodes)
+    task, metric = budget.task, budget.metric
+    out = args.out or RESULTS / f"{task}.md"
 
     jobs = []
     for seed in args.seeds:
@@ -87,24 +151,32 @@ def main(argv: list[str] | None = None) -> int:
             )
         for setting in args.settings:
             label = args.variant if setting == "as_trained" else f"{args.variant}_{setting}"
-            out_dir = args.work_dir / "eval" / label / f"seed{seed}" / f"{args.step:06d}"
+            out_dir = (
+                args.work_dir
+                / learning_curve.eval_folder(args.eval_seed)
+                / label
+                / f"seed{seed}"
+                / f"{args.step:06d}"
+            )
             jobs.append((setting, seed, checkpoint / "pretrained_model", out_dir))
 
     def evaluate_job(job):
         setting, seed, policy, out_dir = job
-        return learning_curve.evaluate(
+        learning_curve.evaluate(
             policy, out_dir, args.eval_seed + seed, budget, args.threads, SETTINGS[setting][0]
         )
+        return json.loads((out_dir / "eval_info.json").read_text())
 
     with ThreadPoolExecutor(args.eval_jobs) as pool:
-        results = list(tqdm(pool.map(evaluate_job, jobs), total=len(jobs), desc="lerobot-eval"))
+        eval_infos = list(tqdm(pool.map(evaluate_job, jobs), total=len(jobs), desc="lerobot-eval"))
     by_setting: dict[str, dict[int, dict]] = {}
-    for (setting, seed, _, _), result in zip(jobs, results, strict=True):
-        by_setting.setdefault(setting, {})[seed] = result
+    for (setting, seed, _, _), eval_info in zip(jobs, eval_infos, strict=True):
+        by_setting.setdefault(setting, {})[seed] = eval_info
 
     command = command_line(__file__, argv)
+    title = TASKS[task].title
     lines = header_lines(
-        "Inference settings: one-subtask Kitchen, p1 of the same checkpoints",
+        f"Inference settings: {title}, {metric} of the same checkpoints",
         args.smoke,
         command,
         [
@@ -112,56 +184,63 @@ def main(argv: list[str] | None = None) -> int:
             f"demo's: `{learning_curve.VARIANTS[args.variant].arguments}`), step {args.step}, "
             f"training seeds {args.seeds}",
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per checkpoint and setting, "
-            f"lerobot-eval --seed {args.eval_seed} + training seed, actions {budget.action_mode} (the demos' mode)",
+            f"lerobot-eval --seed {args.eval_seed} + training seed"
+            + ("" if budget.pusht else f", actions {budget.action_mode} (the demos' mode)"),
+            "one-sided p against as_trained: "
+            + (
+                "a sign test over the episodes, paired by start state (wins / losses)"
+                if metric in MEAN_METRICS
+                else f"Fisher's exact test on the episodes that reach {metric}"
+            ),
         ],
     )
     base = by_setting.get("as_trained")
     lines += [
-        "| setting | lerobot-eval arguments | p1 per seed | p1 mean | successes | one-sided p vs as_trained |",
+        f"| setting | lerobot-eval arguments | {metric} per seed | {metric} mean | all metrics (mean over seeds) "
+        "| one-sided p vs as_trained |",
         "|---|---|---|---|---|---|",
     ]
     means, errors, raw = {}, {}, {}
     for setting, per_seed in by_setting.items():
-        p1 = [per_seed[seed]["p1"] for seed in args.seeds]
-        successes = sum(per_seed[seed]["successes"] for seed in args.seeds)
-        episodes = sum(per_seed[seed]["episodes"] for seed in args.seeds)
+        metrics = [task_metrics(task, per_seed[seed]) for seed in args.seeds]
+        headline = [m[metric] for m in metrics]
+        all_means = {name: statistics.fmean(m[name] for m in metrics) for name in metrics[0]}
         p_value = "—"
         if base is not None and setting != "as_trained":
-            base_successes = sum(base[seed]["successes"] for seed in args.seeds)
-            base_episodes = sum(base[seed]["episodes"] for seed in args.seeds)
-            better = successes >= base_successes * episodes / base_episodes
-            p = (
-                one_sided_fisher_p(successes, episodes, base_successes, base_episodes)
-                if better
-                else one_sided_fisher_p(base_successes, base_episodes, successes, episodes)
-            )
-            p_value = f"{p:.3f} ({'higher' if better else 'lower'})"
+            infos = [per_seed[seed] for seed in args.seeds]
+            p_value = one_sided_p(task, metric, infos, [base[seed] for seed in args.seeds])
         args_text = " ".join(SETTINGS[setting][0]) or "(none)"
         lines.append(
-            f"| {setting} | `{args_text}` | {' / '.join(f'{v:.2f}' for v in p1)} | "
-            f"{statistics.fmean(p1):.2f} | {successes}/{episodes} | {p_value} |"
+            f"| {setting} | `{args_text}` | {' / '.join(f'{v:.3f}' for v in headline)} | "
+            f"{statistics.fmean(headline):.3f} | {', '.join(f'{k} {v:.3f}' for k, v in all_means.items())} "
+            f"| {p_value} |"
         )
-        std = statistics.pstdev(p1) if len(p1) > 1 else 0.0
-        means[setting], errors[setting] = statistics.fmean(p1), (std, std)
+        std = statistics.pstdev(headline) if len(headline) > 1 else 0.0
+        means[setting], errors[setting] = statistics.fmean(headline), (std, std)
         raw[setting] = {
             "args": list(SETTINGS[setting][0]),
             "description": SETTINGS[setting][1],
-            "per_seed": {str(seed): per_seed[seed] for seed in args.seeds},
+            "per_seed": {
+                str(seed): {"episodes": len(episode_successes(per_seed[seed])), **m}
+                for seed, m in zip(args.seeds, metrics, strict=True)
+            },
         }
     lines += ["", *[f"- {name}: {SETTINGS[name][1]}" for name in by_setting]]
-    png = args.out.with_suffix(".png")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
+    png = out.with_suffix(".png")
+    out.parent.mkdir(parents=True, exist_ok=True)
     bar_chart(
         means,
         errors,
-        "p1 (mean over seeds, ± std)",
-        "One-subtask Kitchen: inference settings",
+        f"{metric} (mean over seeds, ± std)",
+        f"{title[0].upper()}{title[1:]}: inference settings",
         png,
         ylim=(0, 1),
     )
     lines += ["", f"Plot: `{png.name}`."]
     write_results(
-        args.out, lines, {"variant": args.variant, "step": args.step, "seeds": args.seeds, "settings": raw}
+        out,
+        lines,
+        {"task": task, "variant": args.variant, "step": args.step, "seeds": args.seeds, "settings": raw},
     )
     return 0
 

@@ -486,6 +486,15 @@ def test_vision_sensitivity_measures():
     assert blind["spread_x_mm"] == 0.0 and blind["corr_x"] is None
 
 
+def test_one_sided_sign_p_is_the_binomial_tail():
+    assert stats.one_sided_sign_p(3, 0) == pytest.approx(1 / 8)
+    assert stats.one_sided_sign_p(2, 1) == pytest.approx(4 / 8)
+    assert stats.one_sided_sign_p(0, 3) == pytest.approx(1.0)
+    assert stats.one_sided_sign_p(0, 0) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="counts"):
+        stats.one_sided_sign_p(-1, 2)
+
+
 def test_one_sided_fisher_p_is_the_hypergeometric_tail():
     """Worked by hand: 2 of 2 against 0 of 2 pools 2 successes; a takes both in 1 of the C(4, 2) = 6 ways.
     The test is one-sided (a's gain), so swapping the sides gives the other tail, and bad counts are refused."""
@@ -693,6 +702,26 @@ def test_learning_curve_smoke_on_pusht_records_trains_and_scores_coverage(tmp_pa
         learning_curve.main([*kitchen, "--demo-expert-top-k", "1"])
     top_1 = learning_curve.Budget(4, 2, 4, 2, 1, 1, 0, pusht=True, demo_expert_top_k=1)
     assert learning_curve.record_args(top_1)[-2:] == ["--expert-top-k", "1"]
+    # inference_settings reads the task from the demos: PushT's episode length, its coverage, a paired sign test.
+    import inference_settings
+
+    settings_out = tmp_path / "settings.md"
+    assert (
+        inference_settings.main(
+            [
+                *("--variant", "one_obs", "--step", "4", "--eval-episodes", "1", "--eval-jobs", "1"),
+                *("--settings", "as_trained", "chunk1", "--work-dir", str(work), "--out", str(settings_out)),
+            ]
+        )
+        == 0
+    )
+    text = settings_out.read_text()
+    assert "Inference settings: PushT (state observations), max_coverage" in text
+    assert "| chunk1 | `--policy.n_action_steps=1` |" in text and " episodes) |" in text
+    result = json.loads(
+        (work / "eval" / "one_obs_chunk1" / "seed0" / "000004" / "eval_result.json").read_text()
+    )
+    assert "--env.episode_length=300" in result["command"] and "--env.type=pusht" in result["command"]
 
 
 def test_inference_settings_smoke_scores_one_checkpoint_under_each_setting(tmp_path):

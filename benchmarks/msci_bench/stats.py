@@ -27,6 +27,16 @@ def one_sided_fisher_p(successes_a: int, episodes_a: int, successes_b: int, epis
     )
 
 
+def one_sided_sign_p(wins: int, losses: int) -> float:
+    """The paired sign test, one-sided: if a and b were alike, the chance that a would come out ahead in ``wins``
+    or more of the ``wins + losses`` pairs that differ (ties dropped). Small p: a is better beyond luck. For a
+    mean over episodes (PushT's coverage) scored on the same start states."""
+    if wins < 0 or losses < 0:
+        raise ValueError(f"wins and losses must be counts (>= 0), got {wins} and {losses}")
+    pairs = wins + losses
+    return sum(math.comb(pairs, k) for k in range(wins, pairs + 1)) / 2**pairs
+
+
 def percentile(values: list[float], q: float) -> float:
     """The smallest value with at least a share ``q`` of the values at or below it."""
     ordered = sorted(values)

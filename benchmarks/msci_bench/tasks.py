@@ -75,7 +75,11 @@ def task_metrics(task: str, eval_info: dict) -> dict[str, float]:
     successes = [bool(s) for m in episodes for s in m["successes"]]
     metrics = {"success": sum(successes) / len(successes)}
     if task == "pusht":
-        # gym-pusht's reward is coverage / 0.95 clipped to 1, so the max reward is the episode's best coverage.
-        max_rewards = [float(r) for m in episodes for r in m["max_rewards"]]
-        metrics["max_coverage"] = 0.95 * statistics.fmean(max_rewards)
+        metrics["max_coverage"] = statistics.fmean(pusht_max_coverage(eval_info))
     return metrics
+
+
+def pusht_max_coverage(eval_info: dict) -> list[float]:
+    """Each PushT episode's best coverage, in episode order: gym-pusht's reward is coverage / 0.95 clipped to 1,
+    so the max reward is the episode's best coverage."""
+    return [0.95 * float(r) for entry in eval_info["per_task"] for r in entry["metrics"]["max_rewards"]]
