@@ -796,11 +796,8 @@ def main(argv: list[str] | None = None) -> int:
     for (label, seed, step, _), result in zip(jobs, results, strict=True):
         name = label.split(" ")[0]
         points.setdefault((label, seed), []).append((step, runs[(name, seed)][step] / 60, result))
-    unfinished = {
-        run: max(seconds, default=0)
-        for run, seconds in runs.items()
-        if max(seconds, default=0) < budgets[run[0]].steps
-    }
+    newest = {run: max(seconds_at_step, default=0) for run, seconds_at_step in runs.items()}
+    unfinished = {run: step for run, step in newest.items() if step < budgets[run[0]].steps}
     write_report(args, budgets, points, argv, unfinished)
     return 0
 
