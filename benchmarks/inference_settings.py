@@ -23,7 +23,7 @@ from pathlib import Path
 import learning_curve
 from msci_bench.results import bar_chart, command_line, header_lines, write_results
 from msci_bench.stats import one_sided_fisher_p, one_sided_sign_p
-from msci_bench.tasks import MEAN_METRICS, TASKS, pusht_max_coverage, task_metrics
+from msci_bench.tasks import MEAN_METRICS, TASKS, episode_successes, pusht_max_coverage, task_metrics
 from tqdm import tqdm
 
 RESULTS = Path(__file__).parent / "results" / "inference_settings"
@@ -93,10 +93,6 @@ def one_sided_p(task: str, metric: str, setting: list[dict], as_trained: list[di
         else one_sided_fisher_p(base_successes, base_episodes, successes, episodes)
     )
     return f"{p:.3f} ({'higher' if better else 'lower'})"
-
-
-def episode_successes(eval_info: dict) -> list[bool]:
-    return [bool(s) for entry in eval_info["per_task"] for s in entry["metrics"]["successes"]]
 
 
 def main(argv: list[str] | None = None) -> int:

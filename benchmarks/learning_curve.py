@@ -33,7 +33,7 @@ from msci_bench.overrides import policy_config
 from msci_bench.results import command_line, header_lines, line_chart, write_results
 from msci_bench.runs import BIN, run_logged
 from msci_bench.suites import DIFFUSION_SIZE, MEANFLOW_LOGIT_NORMAL
-from msci_bench.tasks import KITCHEN_ENV_ARGS, KITCHEN_SUBTASKS, TASKS, task_metrics
+from msci_bench.tasks import KITCHEN_ENV_ARGS, KITCHEN_SUBTASKS, TASKS, episode_successes, task_metrics
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
@@ -445,7 +445,7 @@ def evaluate(
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     seconds, _ = run_logged(cmd, out_dir.parent / f"{out_dir.name}.eval.log", threads)
     eval_info = json.loads((out_dir / "eval_info.json").read_text())
-    successes = [bool(s) for entry in eval_info["per_task"] for s in entry["metrics"]["successes"]]
+    successes = episode_successes(eval_info)
     result = {
         "eval_s": seconds,
         "episodes": len(successes),

@@ -71,12 +71,16 @@ def task_metrics(task: str, eval_info: dict) -> dict[str, float]:
     """The task's metrics from a `lerobot-eval` eval_info.json."""
     if task in KITCHEN_SUBTASKS:
         return kitchen_metrics_from_eval_info(eval_info, KITCHEN_SUBTASKS[task])
-    episodes = [entry["metrics"] for entry in eval_info["per_task"]]
-    successes = [bool(s) for m in episodes for s in m["successes"]]
+    successes = episode_successes(eval_info)
     metrics = {"success": sum(successes) / len(successes)}
     if task == "pusht":
         metrics["max_coverage"] = statistics.fmean(pusht_max_coverage(eval_info))
     return metrics
+
+
+def episode_successes(eval_info: dict) -> list[bool]:
+    """Whether each episode of a `lerobot-eval` eval_info.json succeeded, in episode order."""
+    return [bool(s) for entry in eval_info["per_task"] for s in entry["metrics"]["successes"]]
 
 
 def pusht_max_coverage(eval_info: dict) -> list[float]:
