@@ -64,9 +64,10 @@ def evaluation_budget(work: Path, smoke: bool, eval_episodes: int) -> learning_c
     return budget if smoke else replace(budget, episode_length=TASKS[budget.task].episode_length)
 
 
-def one_sided_p(task: str, metric: str, setting: list[dict], as_trained: list[dict]) -> str:
+def one_sided_p(metric: str, setting: list[dict], as_trained: list[dict]) -> str:
     """Whether a setting scores higher or lower than as_trained beyond luck: Fisher's exact test on the episodes
-    that succeed, or for a mean over episodes a sign test over the episodes paired by start state."""
+    that succeed (the env's success is the headline: all of Kitchen's subtasks), or for a mean over episodes a sign
+    test over the episodes paired by start state."""
     if metric in MEAN_METRICS:
         pairs = [
             (a, b)
@@ -77,15 +78,11 @@ def one_sided_p(task: str, metric: str, setting: list[dict], as_trained: list[di
         better = wins >= losses
         p = one_sided_sign_p(wins, losses) if better else one_sided_sign_p(losses, wins)
         return f"{p:.3f} ({'higher' if better else 'lower'}; {wins} / {losses} episodes)"
-
-    def reached(infos: list[dict]) -> tuple[int, int]:  # (episodes that reach the metric, episodes)
-        episodes = [len(episode_successes(info)) for info in infos]
-        counts = [
-            round(task_metrics(task, info)[metric] * n) for info, n in zip(infos, episodes, strict=True)
-        ]
-        return sum(counts), sum(episodes)
-
-    (successes, episodes), (base_successes, base_episodes) = reached(setting), reached(as_trained)
+    outcomes, base_outcomes = (
+        [success for info in infos for success in episode_successes(info)] for infos in (setting, as_trained)
+    )
+    successes, episodes = sum(outcomes), len(outcomes)
+    base_successes, base_episodes = sum(base_outcomes), len(base_outcomes)
     better = successes >= base_successes * episodes / base_episodes
     p = (
         one_sided_fisher_p(successes, episodes, base_successes, base_episodes)
@@ -204,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
         p_value = "—"
         if base is not None and setting != "as_trained":
             infos = [per_seed[seed] for seed in args.seeds]
-            p_value = one_sided_p(task, metric, infos, [base[seed] for seed in args.seeds])
+            p_value = one_sided_p(metric, infos, [base[seed] for seed in args.seeds])
         args_text = " ".join(SETTINGS[setting][0]) or "(none)"
         lines.append(
             f"| {setting} | `{args_text}` | {' / '.join(f'{v:.3f}' for v in headline)} | "
