@@ -58,8 +58,9 @@ def evaluation_budget(work: Path, smoke: bool, eval_episodes: int) -> learning_c
     budget = replace(
         base,
         action_mode=demos["action_mode"],
-        num_subtasks=demos["num_subtasks"],
-        pusht=demos["task"] == learning_curve.PUSHT_TASK,
+        task=demos["task"]
+        if demos["task"] == learning_curve.PUSHT_TASK
+        else learning_curve.kitchen_task(demos["num_subtasks"]),
     )
     return budget if smoke else replace(budget, episode_length=TASKS[budget.task].episode_length)
 

@@ -203,16 +203,23 @@ class Budget:
     demo_action_noise: float = 0.0  # msci-record-demos --action-noise (DART)
     action_mode: str = DEFAULT_ACTION_MODE  # the demos' and the env's --action-mode
     demo_subtasks: tuple[str, ...] = ()  # msci-record-demos --subtasks, the expert's order (none: random)
-    num_subtasks: int = 1  # subtasks an episode asks for: 1 or the four-subtask chain
-    pusht: bool = False  # LeRobot's PushT with state observations instead of Kitchen
+    task: str = "kitchen_one_subtask"  # a TASKS name: one-subtask Kitchen, the four-subtask chain or PushT
     demo_expert_top_k: int = PUSHT_TOP_K  # PushT: msci-record-demos --expert-top-k
 
+    def __post_init__(self):
+        if self.task not in (*KITCHEN_SUBTASKS, PUSHT_TASK):
+            raise ValueError(
+                f"Budget.task: expected one of {[*KITCHEN_SUBTASKS, PUSHT_TASK]}, got {self.task!r}"
+            )
+
     @property
-    def task(self) -> str:
-        """The benchmark task: PushT, or the Kitchen task whose episodes ask for ``num_subtasks`` subtasks."""
-        if self.pusht:
-            return PUSHT_TASK
-        return next(name for name, count in KITCHEN_SUBTASKS.items() if count == self.num_subtasks)
+    def pusht(self) -> bool:
+        return self.task == PUSHT_TASK
+
+    @property
+    def num_subtasks(self) -> int:
+        """Subtasks an episode asks for (Kitchen's --env.num_subtasks; PushT's demos record 1)."""
+        return KITCHEN_SUBTASKS.get(self.task, 1)
 
     @property
     def metric(self) -> str:
@@ -455,6 +462,11 @@ def evaluate(
     }
     done.write_text(json.dumps(result, indent=1))
     return result
+
+
+def kitchen_task(num_subtasks: int) -> str:
+    """The Kitchen task (a TASKS name) whose episodes ask for ``num_subtasks`` subtasks."""
+    return next(name for name, count in KITCHEN_SUBTASKS.items() if count == num_subtasks)
 
 
 def record_demos(work: Path, budget: Budget) -> Path:
@@ -710,15 +722,14 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(
                 f"--{option.replace('_', '-')}: give one value, or one per variant ({len(args.variants)})"
             )
-    pusht = args.task == PUSHT_TASK
+    task = args.task if args.task == PUSHT_TASK else kitchen_task(args.num_subtasks)
     budget = (
         replace(
             SMOKE,
             action_mode=args.action_mode,
             demo_subtasks=tuple(args.demo_subtasks),
-            num_subtasks=args.num_subtasks,
             episode_length=args.episode_length or SMOKE.episode_length,
-            pusht=pusht,
+            task=task,
             demo_expert_top_k=args.demo_expert_top_k,
         )
         if args.smoke
@@ -734,8 +745,7 @@ def main(argv: list[str] | None = None) -> int:
             demo_action_noise=args.demo_action_noise,
             action_mode=args.action_mode,
             demo_subtasks=tuple(args.demo_subtasks),
-            num_subtasks=args.num_subtasks,
-            pusht=pusht,
+            task=task,
             demo_expert_top_k=args.demo_expert_top_k,
         )
     )

@@ -700,7 +700,7 @@ def test_learning_curve_smoke_on_pusht_records_trains_and_scores_coverage(tmp_pa
         learning_curve.main([*argv, "--demo-expert-top-k", "1"])
     with pytest.raises(SystemExit):
         learning_curve.main([*kitchen, "--demo-expert-top-k", "1"])
-    top_1 = learning_curve.Budget(4, 2, 4, 2, 1, 1, 0, pusht=True, demo_expert_top_k=1)
+    top_1 = learning_curve.Budget(4, 2, 4, 2, 1, 1, 0, task="pusht", demo_expert_top_k=1)
     assert learning_curve.record_args(top_1)[-2:] == ["--expert-top-k", "1"]
     # inference_settings reads the task from the demos: PushT's episode length, its coverage, a paired sign test.
     import inference_settings
