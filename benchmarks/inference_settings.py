@@ -23,7 +23,14 @@ from pathlib import Path
 import learning_curve
 from msci_bench.results import bar_chart, command_line, header_lines, write_results
 from msci_bench.stats import one_sided_fisher_p, one_sided_sign_p
-from msci_bench.tasks import MEAN_METRICS, TASKS, episode_successes, pusht_max_coverage, task_metrics
+from msci_bench.tasks import (
+    KITCHEN_SUBTASKS,
+    MEAN_METRICS,
+    TASKS,
+    episode_successes,
+    pusht_max_coverage,
+    task_metrics,
+)
 from tqdm import tqdm
 
 RESULTS = Path(__file__).parent / "results" / "inference_settings"
@@ -58,9 +65,10 @@ def evaluation_budget(work: Path, smoke: bool, eval_episodes: int) -> learning_c
     budget = replace(
         base,
         action_mode=demos["action_mode"],
-        task=demos["task"]
-        if demos["task"] == learning_curve.PUSHT_TASK
-        else learning_curve.kitchen_task(demos["num_subtasks"]),
+        task=learning_curve.kitchen_task(demos["num_subtasks"])
+        if demos["task"] == "kitchen"
+        else demos["task"],
+        **({"observation_size": demos["observation_size"]} if "observation_size" in demos else {}),
     )
     return budget if smoke else replace(budget, episode_length=TASKS[budget.task].episode_length)
 
@@ -179,7 +187,9 @@ def main(argv: list[str] | None = None) -> int:
             f"training seeds {args.seeds}",
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per checkpoint and setting, "
             f"lerobot-eval --seed {args.eval_seed} + training seed"
-            + ("" if budget.pusht else f", actions {budget.action_mode} (the demos' mode)"),
+            + (
+                f", actions {budget.action_mode} (the demos' mode)" if budget.task in KITCHEN_SUBTASKS else ""
+            ),
             "one-sided p against as_trained: "
             + (
                 "a sign test over the episodes, paired by start state (wins / losses)"

@@ -1,8 +1,11 @@
-"""Learning curves on Kitchen (one subtask, or the four-subtask chain with --num-subtasks 4) or on LeRobot's PushT
-(--task pusht, state observations): success against training wall-clock and steps, with the stock CLIs.
+"""Learning curves on Kitchen (one subtask, or the four-subtask chain with --num-subtasks 4), on LeRobot's PushT
+(--task pusht, state observations) or on tactile place (--task tactile_place, camera + finger pads + state):
+success against training wall-clock and steps, with the stock CLIs.
 
     python benchmarks/learning_curve.py --variants demo fast --seeds 0 1 2 --steps 8000 --save-every 1000
     python benchmarks/learning_curve.py --task pusht --variants demo_all_frames_state_range --demo-episodes 100
+    python benchmarks/learning_curve.py --task tactile_place --variants touch_vision_tactile touch_vision_only \
+        --batch-size 16 --demo-episodes 100
     python benchmarks/learning_curve.py --smoke      # a minute or two; what the test suite runs
 
 Each variant and seed is one `lerobot-train` run (`make demo`'s settings plus the variant's arguments) that
@@ -32,7 +35,7 @@ from pathlib import Path
 from msci_bench.overrides import policy_config
 from msci_bench.results import command_line, header_lines, line_chart, write_results
 from msci_bench.runs import BIN, run_logged
-from msci_bench.suites import DIFFUSION_SIZE, MEANFLOW_LOGIT_NORMAL
+from msci_bench.suites import DIFFUSION_SIZE, MEANFLOW_LOGIT_NORMAL, TOUCH_METHODS
 from msci_bench.tasks import KITCHEN_ENV_ARGS, KITCHEN_SUBTASKS, TASKS, episode_successes, task_metrics
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
@@ -42,6 +45,12 @@ from lerobot_policy_msci.envs.kitchen import ACTION_MODES, DEFAULT_ACTION_MODE, 
 from lerobot_policy_msci.envs.pusht_expert import PUSHT_TOP_K
 
 RESULTS = Path(__file__).parent / "results"
+PUSHT_TASK = "pusht"
+TACTILE_TASK = "tactile_place"
+CURVE_TASKS = (*KITCHEN_SUBTASKS, PUSHT_TASK, TACTILE_TASK)
+# Tactile place's camera: 64 x 64 trains in about half the time of the env's 96 x 96
+# (results/side_by_side_tactile_place_touch).
+TOUCH_OBSERVATION_SIZE = 64
 # `make demo`'s lerobot-train settings (examples/demo.sh) until 2026-12-19, the base of every variant, so that the
 # results measured on them still reproduce; make demo now trains as `demo_all_frames_state_range` (tested).
 DEMO_TRAIN_ARGS = (
@@ -63,6 +72,8 @@ class Variant:
     train_args: tuple[str, ...]
     description: str
     base: tuple[str, ...] = DEMO_TRAIN_ARGS  # another policy's settings for the baselines that are not msci
+    # The one task the variant's inputs fit (None: the state tasks, Kitchen and PushT).
+    task: str | None = None
 
     @property
     def has_ema(self) -> bool:
@@ -105,6 +116,21 @@ CONSTANT_LR = (
     "--scheduler.num_decay_steps=1",
     "--scheduler.peak_lr=5e-4",
     "--scheduler.decay_lr=5e-4",
+)
+# The touch suite's settings (results/side_by_side_tactile_place_touch): learning rate 1e-4, at which the camera's
+# ResNet-18 trained from scratch keeps image-dependent features (5e-4 collapses them,
+# results/vision_sensitivity/vision_sensitivity_lr.md); one observation step and 4 actions of each chunk; the
+# finger pads' 16 x 16 force maps upsampled to 32 x 32 (a quarter of the default 64's ResNet cost).
+TOUCH_TRAIN_ARGS = (
+    *(
+        arg
+        for arg in DEMO_TRAIN_ARGS
+        if not arg.startswith(("--policy.optimizer_lr=", "--policy.n_action_steps="))
+    ),
+    "--policy.optimizer_lr=1e-4",
+    "--policy.n_obs_steps=1",
+    "--policy.n_action_steps=4",
+    "--policy.tactile_min_size=32",
 )
 VARIANTS = {
     "demo": Variant((), "make demo's settings"),
@@ -151,6 +177,19 @@ VARIANTS = {
         (*RECIPE, "--policy.training_objective=meanflow", "--policy.meanflow_time_distribution=uniform"),
         "MeanFlow with uniform times (its paper's ablation), make demo's recipe",
     ),
+    # Touch against vision only (the tactile issue): the same demos, the tactile images excluded from one.
+    "touch_vision_tactile": Variant(
+        RECIPE,
+        "front camera + both finger pads' force maps + state; make demo's recipe at the touch settings",
+        TOUCH_TRAIN_ARGS,
+        TACTILE_TASK,
+    ),
+    "touch_vision_only": Variant(
+        (*RECIPE, TOUCH_METHODS["vision_only"].train_args[-1]),
+        "front camera + state (the tactile images excluded); the same settings",
+        TOUCH_TRAIN_ARGS,
+        TACTILE_TASK,
+    ),
     "one_obs": Variant(ONE_OBS, "one observation step (no history window to load; what RTC requires)"),
     "one_obs_ema": Variant((*ONE_OBS, *EMA), "one observation step, moving average of the weights"),
     "fast": Variant(FAST, "one observation step (no history window to load), two actions per token"),
@@ -182,7 +221,6 @@ VARIANTS = {
 THRESHOLDS = (0.5, 0.8, 0.95)
 # PushT's mean max coverage: the mastery issue's target 3 is 0.9 (Diffusion Policy's state policy scores 0.95).
 COVERAGE_THRESHOLDS = (0.5, 0.8, 0.9)
-PUSHT_TASK = "pusht"
 DEFAULT_EVAL_SEED = 200_000
 # A budget's success is the mean over its last checkpoints, not the best one (Diffusion Policy averages its last 10).
 FINAL_POINTS = 3
@@ -203,14 +241,14 @@ class Budget:
     demo_action_noise: float = 0.0  # msci-record-demos --action-noise (DART)
     action_mode: str = DEFAULT_ACTION_MODE  # the demos' and the env's --action-mode
     demo_subtasks: tuple[str, ...] = ()  # msci-record-demos --subtasks, the expert's order (none: random)
-    task: str = "kitchen_one_subtask"  # a TASKS name: one-subtask Kitchen, the four-subtask chain or PushT
+    # A CURVE_TASKS name: Kitchen (one subtask or the chain), PushT or tactile place.
+    task: str = "kitchen_one_subtask"
     demo_expert_top_k: int = PUSHT_TOP_K  # PushT: msci-record-demos --expert-top-k
+    observation_size: int = TOUCH_OBSERVATION_SIZE  # tactile place: the front camera's width and height
 
     def __post_init__(self):
-        if self.task not in (*KITCHEN_SUBTASKS, PUSHT_TASK):
-            raise ValueError(
-                f"Budget.task: expected one of {[*KITCHEN_SUBTASKS, PUSHT_TASK]}, got {self.task!r}"
-            )
+        if self.task not in CURVE_TASKS:
+            raise ValueError(f"Budget.task: expected one of {list(CURVE_TASKS)}, got {self.task!r}")
 
     @property
     def pusht(self) -> bool:
@@ -234,6 +272,13 @@ class Budget:
     @property
     def env_args(self) -> tuple[str, ...]:
         """lerobot-eval's env arguments but the action mode (Kitchen's as before PushT, so cached scores match)."""
+        if self.task == TACTILE_TASK:
+            size = self.observation_size
+            return (
+                *TASKS[TACTILE_TASK].env_args,
+                f"--env.observation_width={size}",
+                f"--env.observation_height={size}",
+            )
         if self.pusht:
             return TASKS[PUSHT_TASK].env_args
         return (*KITCHEN_ENV_ARGS, f"--env.num_subtasks={self.num_subtasks}")
@@ -480,8 +525,9 @@ def record_demos(work: Path, budget: Budget) -> Path:
         "action_mode": budget.action_mode,
         "subtasks": list(budget.demo_subtasks),
         "num_subtasks": budget.num_subtasks,
-        "task": "pusht" if budget.pusht else "kitchen",
+        "task": "kitchen" if budget.task in KITCHEN_SUBTASKS else budget.task,
         **({"expert_top_k": budget.demo_expert_top_k} if budget.pusht else {}),
+        **({"observation_size": budget.observation_size} if budget.task == TACTILE_TASK else {}),
     }
     recorded = recorded_demo_settings(work)
     if recorded is not None and recorded != settings:
@@ -515,6 +561,8 @@ def record_demos(work: Path, budget: Budget) -> Path:
 
 def record_args(budget: Budget) -> list[str]:
     """msci-record-demos' task arguments for the budget's demos (all but the episodes and the folders)."""
+    if budget.task == TACTILE_TASK:
+        return [*TASKS[TACTILE_TASK].record_args, "--observation-size", str(budget.observation_size)]
     if budget.pusht:
         # Named only when not the default, so that the demos recorded before the option existed are reused.
         top_k = budget.demo_expert_top_k
@@ -578,9 +626,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--variants", nargs="+", default=["demo", "fast_ema"], choices=sorted(VARIANTS))
     parser.add_argument(
         "--task",
-        choices=("kitchen", PUSHT_TASK),
+        choices=("kitchen", PUSHT_TASK, TACTILE_TASK),
         default="kitchen",
-        help="Kitchen, or LeRobot's PushT with state observations (success: mean max coverage)",
+        help="Kitchen, LeRobot's PushT with state observations (success: mean max coverage), or tactile place "
+        "(front camera, finger pads, state; the touch_* variants)",
     )
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument(
@@ -612,6 +661,12 @@ def main(argv: list[str] | None = None) -> int:
         default=PUSHT_TOP_K,
         help="PushT: the planner picks at random among its best this many pushes (msci-record-demos "
         "--expert-top-k; 1: always the best)",
+    )
+    parser.add_argument(
+        "--observation-size",
+        type=int,
+        default=TOUCH_OBSERVATION_SIZE,
+        help="tactile place: the front camera's width and height (msci-record-demos --observation-size)",
     )
     parser.add_argument(
         "--action-mode",
@@ -698,7 +753,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.eval_only and args.train_only:
         parser.error("--eval-only and --train-only exclude each other")
-    if args.task == PUSHT_TASK:
+    if args.task != "kitchen":
         kitchen_only = {
             "--num-subtasks": (args.num_subtasks, 1),
             "--demo-subtasks": (tuple(args.demo_subtasks), ()),
@@ -707,8 +762,8 @@ def main(argv: list[str] | None = None) -> int:
         }
         for option, (given, default) in kitchen_only.items():
             if given != default:
-                parser.error(f"{option} is for Kitchen only; --task pusht got {given!r}")
-    elif args.demo_expert_top_k != PUSHT_TOP_K:
+                parser.error(f"{option} is for Kitchen only; --task {args.task} got {given!r}")
+    if args.task != PUSHT_TASK and args.demo_expert_top_k != PUSHT_TOP_K:
         parser.error(
             f"--demo-expert-top-k is for PushT only; --task {args.task} got {args.demo_expert_top_k}"
         )
@@ -722,7 +777,16 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(
                 f"--{option.replace('_', '-')}: give one value, or one per variant ({len(args.variants)})"
             )
-    task = args.task if args.task == PUSHT_TASK else kitchen_task(args.num_subtasks)
+    for name in args.variants:
+        fits = VARIANTS[name].task
+        if (fits == TACTILE_TASK) != (args.task == TACTILE_TASK):
+            parser.error(
+                f"--variants {name}: its inputs are for {fits or 'the state tasks (kitchen, pusht)'}, not "
+                f"--task {args.task}"
+            )
+    if args.task != TACTILE_TASK and args.observation_size != TOUCH_OBSERVATION_SIZE:
+        parser.error(f"--observation-size is for --task {TACTILE_TASK} only; --task {args.task} got it")
+    task = args.task if args.task != "kitchen" else kitchen_task(args.num_subtasks)
     budget = (
         replace(
             SMOKE,
@@ -731,6 +795,7 @@ def main(argv: list[str] | None = None) -> int:
             episode_length=args.episode_length or SMOKE.episode_length,
             task=task,
             demo_expert_top_k=args.demo_expert_top_k,
+            observation_size=args.observation_size,
         )
         if args.smoke
         else Budget(
@@ -747,6 +812,7 @@ def main(argv: list[str] | None = None) -> int:
             demo_subtasks=tuple(args.demo_subtasks),
             task=task,
             demo_expert_top_k=args.demo_expert_top_k,
+            observation_size=args.observation_size,
         )
     )
     if not args.smoke:
@@ -830,7 +896,7 @@ def write_report(
     demo_count = (
         f"{demos_kept(args.work_dir / 'demos')} kept of {budget.demo_episodes} scripted-expert episodes"
     )
-    if budget.pusht:
+    if budget.task not in KITCHEN_SUBTASKS:
         demos_line = (
             f"demos: {demo_count} requested (`msci-record-demos {' '.join(record_args(budget))}`; it keeps "
             "the successful ones)"

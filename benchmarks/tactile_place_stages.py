@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from learning_curve import is_complete_checkpoint
 from lerobot.envs.utils import preprocess_observation
 from lerobot.policies.factory import make_pre_post_processors
 from msci_bench.results import grouped_bar_chart, header_lines, write_results
@@ -202,16 +203,26 @@ def expert_rollout(seeds: list[int], episode_length: int) -> list[dict]:
     return episodes
 
 
-def checkpoints(work: Path) -> dict[str, dict[int, Path]]:
-    """method -> training seed -> its last checkpoint, for every finished run in a side-by-side work dir."""
+def checkpoints(work: Path, step: int | None = None) -> dict[str, dict[int, Path]]:
+    """method -> training seed -> checkpoint: the last one of every finished run in a side-by-side work dir, or
+    with ``step`` that step's complete checkpoint of every run in a learning-curve work dir."""
     found: dict[str, dict[int, Path]] = {}
-    for done in sorted((work / "train").glob("*/seed*/train_result.json")):
-        run = done.parent
+    if step is None:
+        runs = [done.parent for done in sorted((work / "train").glob("*/seed*/train_result.json"))]
+        pattern = "train/<method>/seed<N>/train_result.json"
+    else:
+        runs = [
+            path.parents[1]
+            for path in sorted((work / "train").glob(f"*/seed*/checkpoints/{step:06d}"))
+            if is_complete_checkpoint(path)
+        ]
+        pattern = f"train/<variant>/seed<N>/checkpoints/{step:06d}, complete"
+    for run in runs:
         found.setdefault(run.parent.name, {})[int(run.name.removeprefix("seed"))] = (
-            run / "checkpoints" / "last" / "pretrained_model"
+            run / "checkpoints" / ("last" if step is None else f"{step:06d}") / "pretrained_model"
         )
     if not found:
-        raise SystemExit(f"--work-dir {work}: no finished runs (train/<method>/seed<N>/train_result.json)")
+        raise SystemExit(f"--work-dir {work}: no checkpoints ({pattern})")
     return found
 
 
@@ -220,7 +231,13 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument(
-        "--work-dir", type=Path, required=True, help="a side_by_side.py work dir of tactile_place"
+        "--work-dir",
+        type=Path,
+        required=True,
+        help="a tactile_place work dir of side_by_side.py, or of learning_curve.py with --step",
+    )
+    parser.add_argument(
+        "--step", type=int, default=None, help="learning_curve.py work dirs: the checkpoint step to roll out"
     )
     parser.add_argument("--episodes", type=int, default=20, help="per checkpoint")
     parser.add_argument("--batch-size", type=int, default=10, help="episodes run in lockstep")
@@ -235,16 +252,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.smoke:
         args.episodes, args.batch_size, args.episode_length = 1, 1, 20
     torch.set_num_threads(1)
-    runs = checkpoints(args.work_dir)
+    runs = checkpoints(args.work_dir, args.step)
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
     batches = [seeds[i : i + args.batch_size] for i in range(0, len(seeds), args.batch_size)]
     raw: dict[str, dict[int, list[dict]]] = {}
     with tqdm(total=sum(map(len, runs.values())) * len(batches), desc="rollout batches") as bar:
         for method, by_seed in runs.items():
             for train_seed, checkpoint in by_seed.items():
-                # Kept in the run's dir (deleted with it when the runner retrains), so a rerun only rolls out
-                # the checkpoints that are new.
-                done = checkpoint.parents[2] / (
+                # Kept in the run's dir (side by side) or the checkpoint's (a learning curve), deleted with it
+                # when the runner retrains, so a rerun only rolls out the checkpoints that are new.
+                done = (checkpoint.parents[2] if args.step is None else checkpoint.parent) / (
                     f"stages_{args.episodes}x{args.episode_length}_from{seeds[0]}_batch{args.batch_size}.json"
                 )
                 cached = json.loads(done.read_text()) if done.is_file() else []
@@ -304,7 +321,13 @@ def main(argv: list[str] | None = None) -> int:
         args.smoke,
         command,
         [
-            f"checkpoints: every finished run in `{args.work_dir}` (its side-by-side results file gives their training)",
+            (
+                f"checkpoints: every finished run in `{args.work_dir}` (its side-by-side results file gives their "
+                "training)"
+                if args.step is None
+                else f"checkpoints: step {args.step} of every run in `{args.work_dir}` (its learning-curve results "
+                "file gives their training)"
+            ),
             f"{args.episodes} episodes of at most {args.episode_length} steps per checkpoint, env seeds "
             f"{seeds[0]}..{seeds[-1]}, {args.batch_size} in lockstep, 1 torch thread",
         ],

@@ -3,6 +3,7 @@ forward and backward pass, AdamW and `update()`), per policy setting and per spl
 and data-loading workers.
 
     python benchmarks/training_throughput.py --dataset-root outputs/demo/demos_1_subtasks
+    python benchmarks/training_throughput.py --task tactile_place --dataset-root <learning-curve work dir>/demos
     python benchmarks/training_throughput.py --smoke      # seconds; what the test suite runs
 
 Each row times `--steps` training steps after `--warmup` ones, three ways: the whole loop (what lerobot-train
@@ -17,7 +18,7 @@ import time
 from pathlib import Path
 
 import torch
-from learning_curve import DEMO_TRAIN_ARGS, EMA, FAST
+from learning_curve import DEMO_TRAIN_ARGS, EMA, FAST, TACTILE_TASK, TOUCH_TRAIN_ARGS, VARIANTS
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.datasets.sampler import EpisodeAwareSampler
@@ -29,7 +30,7 @@ from tqdm import tqdm
 from lerobot_policy_msci import MsciConfig
 
 RESULTS = Path(__file__).parent / "results"
-SETTINGS = {
+KITCHEN_SETTINGS = {
     "demo": (),
     "demo, 2 actions per token": ("--policy.actions_per_token=2",),
     "demo, 1 observation step": ("--policy.n_obs_steps=1",),
@@ -37,19 +38,30 @@ SETTINGS = {
     "fast + weight average": (*FAST, *EMA),
     "fast, 4 actions per token": ("--policy.n_obs_steps=1", "--policy.actions_per_token=4"),
 }
+# The touch variants of learning_curve.py, on the touch settings.
+TOUCH_SETTINGS = {
+    "vision + tactile": VARIANTS["touch_vision_tactile"].train_args,
+    "vision only": VARIANTS["touch_vision_only"].train_args,
+}
+# task -> (the base settings, the settings timed on it, the task in the plot's title)
+THROUGHPUT_TASKS = {
+    "kitchen_one_subtask": (DEMO_TRAIN_ARGS, KITCHEN_SETTINGS, "one-subtask Kitchen"),
+    TACTILE_TASK: (TOUCH_TRAIN_ARGS, TOUCH_SETTINGS, "tactile place"),
+}
 # (torch threads in the training process, data-loading worker processes)
 SPLITS = ((1, 1), (2, 0), (1, 2), (2, 1))
 
 
-def setting_config(args: tuple[str, ...]) -> MsciConfig:
-    """The config lerobot-train would build from `make demo`'s settings and a setting's --policy.* arguments, on
-    the CPU."""
-    return policy_config([*DEMO_TRAIN_ARGS, *args, "--policy.device=cpu", "--policy.push_to_hub=false"])
+def setting_config(args: tuple[str, ...], base: tuple[str, ...] = DEMO_TRAIN_ARGS) -> MsciConfig:
+    """The config lerobot-train would build from the base settings (`make demo`'s) and a setting's --policy.*
+    arguments, on the CPU."""
+    return policy_config([*base, *args, "--policy.device=cpu", "--policy.push_to_hub=false"])
 
 
 def measure(
     name: str,
     args: tuple[str, ...],
+    base: tuple[str, ...],
     threads: int,
     workers: int,
     root: Path,
@@ -58,7 +70,7 @@ def measure(
     steps: int,
 ) -> dict:
     torch.set_num_threads(threads)
-    cfg = setting_config(args)
+    cfg = setting_config(args, base)
     meta = LeRobotDatasetMetadata("local/throughput", root=root)
     dataset = LeRobotDataset(
         "local/throughput", root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta)
@@ -134,24 +146,44 @@ def main(argv: list[str] | None = None) -> int:
         "--dataset-root",
         type=Path,
         required=False,
-        help="a one-subtask Kitchen demo dataset (msci-record-demos --task kitchen --num-subtasks 1)",
+        help="a demo dataset of the task (msci-record-demos --task kitchen --num-subtasks 1, or learning_curve.py's "
+        "tactile-place demos)",
     )
-    parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    parser.add_argument(
+        "--task",
+        choices=list(THROUGHPUT_TASKS),
+        default="kitchen_one_subtask",
+        help="the base settings and settings to time: make demo's on Kitchen, or the touch variants'",
+    )
+    parser.add_argument(
+        "--settings",
+        nargs="+",
+        default=None,
+        help=f"default: all of the task's ({'; '.join(f'{t}: {list(v[1])}' for t, v in THROUGHPUT_TASKS.items())})",
+    )
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--warmup", type=int, default=10)
     parser.add_argument("--steps", type=int, default=40)
     parser.add_argument(
-        "--out", type=Path, default=RESULTS / "training_throughput" / "kitchen_one_subtask.md"
+        "--out", type=Path, default=None, help="default: results/training_throughput/<task>.md"
     )
     parser.add_argument("--smoke", action="store_true")
     args = parser.parse_args(argv)
     if args.dataset_root is None:
         parser.error("--dataset-root is required")
+    base, task_settings, title = THROUGHPUT_TASKS[args.task]
+    unknown = sorted(set(args.settings or ()) - set(task_settings))
+    if unknown:
+        parser.error(f"--settings {unknown}: --task {args.task} has {list(task_settings)}")
+    args.settings = args.settings or list(task_settings)
+    args.out = args.out or RESULTS / "training_throughput" / f"{args.task}.md"
     splits = SPLITS[:1] if args.smoke else SPLITS
     settings = args.settings[:2] if args.smoke else args.settings
     batch_size, warmup, steps = (4, 1, 2) if args.smoke else (args.batch_size, args.warmup, args.steps)
     rows = [
-        measure(name, SETTINGS[name], threads, workers, args.dataset_root, batch_size, warmup, steps)
+        measure(
+            name, task_settings[name], base, threads, workers, args.dataset_root, batch_size, warmup, steps
+        )
         for name in tqdm(settings, desc="settings")
         for threads, workers in splits
     ]
@@ -161,7 +193,9 @@ def main(argv: list[str] | None = None) -> int:
         command_line(__file__, argv),
         [
             f"dataset: `{args.dataset_root}`; batch {batch_size}; {warmup} warm-up steps, then {steps} timed",
-            "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",
+            ("base settings (`make demo`): `" if base == DEMO_TRAIN_ARGS else "base settings: `")
+            + " ".join(base)
+            + "`",
         ],
     )
     lines += [
@@ -171,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     ]
     for r in rows:
         lines.append(
-            f"| {r['setting']} | `{' '.join(SETTINGS[r['setting']]) or '(none)'}` | {r['threads']} | "
+            f"| {r['setting']} | `{' '.join(task_settings[r['setting']]) or '(none)'}` | {r['threads']} | "
             f"{r['workers']} | {r['samples_per_s']:.0f} | {r['data_samples_per_s']:.0f} | "
             f"{r['step_samples_per_s']:.0f} |"
         )
@@ -183,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         best,
         None,
         "samples / s (best split)",
-        "lerobot-train loop, one-subtask Kitchen",
+        f"lerobot-train loop, {title}",
         args.out.with_suffix(".png"),
     )
     lines += ["", f"Plot: `{args.out.with_suffix('.png').name}` (each setting's best split)."]

@@ -797,6 +797,82 @@ def test_make_demo_trains_with_the_learning_curve_variants_that_measure_it(tmp_p
     }
 
 
+def test_learning_curve_smoke_on_tactile_place_with_and_without_touch(tmp_path, capsys):
+    """The touch issue's curves: tactile-place demos at the camera size asked for, one run with the finger pads
+    and one without, scored by lerobot-eval on the env type at that size; then their stages at a step of
+    the curve. Touch variants are refused on the state tasks and the state variants on tactile place."""
+    import learning_curve
+    import tactile_place_stages
+
+    work, out = tmp_path / "work", tmp_path / "touch.md"
+    variants = ["--variants", "touch_vision_tactile", "touch_vision_only"]
+    argv = ["--smoke", "--task", "tactile_place", *variants, "--observation-size", "32"]
+    argv += ["--work-dir", str(work), "--out", str(out)]
+    assert learning_curve.main(argv) == 0
+    assert json.loads((work / "demos.json").read_text())["observation_size"] == 32
+    configs = {
+        name: json.loads(
+            (
+                work
+                / "train"
+                / name
+                / "seed0"
+                / "checkpoints"
+                / "000004"
+                / "pretrained_model"
+                / "config.json"
+            ).read_text()
+        )
+        for name in ("touch_vision_tactile", "touch_vision_only")
+    }
+    tactile = set(TACTILE_PLACE_TACTILE_FEATURES)
+    assert tactile <= set(configs["touch_vision_tactile"]["input_features"])
+    assert not tactile & set(configs["touch_vision_only"]["input_features"])
+    for config in configs.values():
+        assert config["input_features"][TACTILE_PLACE_FRONT_FEATURE]["shape"] == [3, 32, 32]
+        assert (config["optimizer_lr"], config["n_obs_steps"], config["tactile_min_size"]) == (1e-4, 1, 32)
+    result = json.loads(
+        (work / "eval" / "touch_vision_only" / "seed0" / "000004" / "eval_result.json").read_text()
+    )
+    assert "--env.type=msci_tactile_place" in result["command"]
+    assert "--env.observation_width=32" in result["command"] and 0.0 <= result["success"] <= 1.0
+    text = out.read_text()
+    assert "tactile place, success at 1 NFE" in text and "| touch_vision_only | 4 | " in text
+    assert "`msci-record-demos --task tactile_place --observation-size 32`" in text
+    # Demos at another camera size are not reused; the option and the variants belong to tactile place.
+    with pytest.raises(SystemExit, match="holds demos recorded with"):
+        learning_curve.main([*argv[:6], "--observation-size", "48", *argv[8:]])
+    for wrong in (
+        ["--smoke", "--variants", "touch_vision_only"],
+        ["--smoke", "--task", "tactile_place", "--variants", "one_obs"],
+        ["--smoke", "--variants", "one_obs", "--observation-size", "32"],
+    ):
+        with pytest.raises(SystemExit):
+            learning_curve.main([*wrong, "--work-dir", str(tmp_path / "w2")])
+    assert "its inputs are for tactile_place, not --task kitchen" in capsys.readouterr().err
+    stages_out = tmp_path / "stages.md"
+    stages = ["--work-dir", str(work), "--step", "4", "--smoke", "--out", str(stages_out)]
+    assert tactile_place_stages.main(stages) == 0
+    stages_text = stages_out.read_text()
+    assert "| touch_vision_tactile | 1 |" in stages_text and "| touch_vision_only | 1 |" in stages_text
+    assert "checkpoints: step 4 of every run" in stages_text
+    assert list((work / "train" / "touch_vision_only" / "seed0" / "checkpoints" / "000004").glob("stages_*"))
+    with pytest.raises(SystemExit, match="no checkpoints"):
+        tactile_place_stages.main([*stages[:3], "6", *stages[4:]])
+    # The same demos time the touch variants' training loop.
+    import training_throughput
+
+    throughput_out = tmp_path / "throughput.md"
+    throughput = ["--smoke", "--task", "tactile_place", "--dataset-root", str(work / "demos")]
+    assert training_throughput.main([*throughput, "--out", str(throughput_out)]) == 0
+    throughput_text = throughput_out.read_text()
+    assert "| vision + tactile | `" in throughput_text and "| vision only | `" in throughput_text
+    assert "base settings: `" + " ".join(learning_curve.TOUCH_TRAIN_ARGS) in throughput_text
+    with pytest.raises(SystemExit):
+        training_throughput.main([*throughput, "--settings", "demo"])
+    assert "--task tactile_place has ['vision + tactile', 'vision only']" in capsys.readouterr().err
+
+
 def test_learning_curve_stops_at_the_first_failed_training(tmp_path, monkeypatch):
     import learning_curve
 
