@@ -36,6 +36,7 @@ from learning_curve import is_complete_checkpoint
 from lerobot.envs.utils import preprocess_observation
 from lerobot.policies.factory import make_pre_post_processors
 from msci_bench.results import grouped_bar_chart, header_lines, write_results
+from msci_bench.stats import SIGNIFICANCE, one_sided_fisher_p
 from tqdm import tqdm
 
 from lerobot_policy_msci import MsciPolicy
@@ -62,6 +63,10 @@ EPISODE_KEYS = frozenset(
     }
 )
 EXPERT_ROW = "scripted expert (privileged)"
+# (with touch, without): side_by_side.py's touch suite and learning_curve.py's touch variants.
+TOUCH_PAIRS = (("vision_tactile", "vision_only"), ("touch_vision_tactile", "touch_vision_only"))
+LIFT_TARGET = 0.8  # the touch issue: both inputs lift the box in at least 80 % of the episodes
+SLOPE_DRAWS = 1000
 
 
 class EpisodeStages:
@@ -135,6 +140,63 @@ def offset_carry_over(episodes: list[dict]) -> tuple[float, float, int] | None:
     slope = float(np.median((errors[j] - errors[i])[apart] / (offsets[j] - offsets[i])[apart]))
     ranks = [np.argsort(np.argsort(values)) for values in (offsets, errors)]
     return slope, float(np.corrcoef(*ranks)[0, 1]), len(put_down)
+
+
+def slope_lower_p(a: list[dict], b: list[dict], draws: int = SLOPE_DRAWS) -> float | None:
+    """One-sided bootstrap p for "a carries less of the in-hand offset over than b": the share of resamples
+    (each input's put-down episodes drawn with replacement, seeded) in which a's slope is not below b's; None
+    when either has under 3 put-down episodes."""
+    put_down = [[e for e in eps if e["released"] and e["in_hand_x_mm"] is not None] for eps in (a, b)]
+    if min(map(len, put_down)) < 3:
+        return None
+    rng = np.random.default_rng(0)
+    not_below = counted = 0
+    for _ in range(draws):
+        fits = [
+            offset_carry_over([eps[i] for i in rng.integers(len(eps), size=len(eps))]) for eps in put_down
+        ]
+        if None not in fits:
+            not_below += fits[0][0] >= fits[1][0]
+            counted += 1
+    return not_below / counted if counted else None
+
+
+def touch_lines(raw: dict[str, dict[int, list[dict]]]) -> list[str]:
+    """The touch issue's verdict for each (with touch, without) pair of methods present: touch helps when
+    vision + tactile succeeds more often (one-sided Fisher p < SIGNIFICANCE, episodes pooled over the seeds) and
+    carries clearly less of the offset over (bootstrap p < SIGNIFICANCE); and whether both lift the box in at
+    least LIFT_TARGET of the episodes."""
+    lines = []
+    for touch, vision in TOUCH_PAIRS:
+        if touch not in raw or vision not in raw:
+            continue
+        pooled = {name: [e for eps in raw[name].values() for e in eps] for name in (touch, vision)}
+        hits = {name: sum(e["success"] for e in eps) for name, eps in pooled.items()}
+        n = {name: len(eps) for name, eps in pooled.items()}
+        lifted = {name: sum(e["lifted"] for e in eps) / len(eps) for name, eps in pooled.items()}
+        fits = {name: offset_carry_over(eps) for name, eps in pooled.items()}
+        success_p = one_sided_fisher_p(hits[touch], n[touch], hits[vision], n[vision])
+        slope_p = slope_lower_p(pooled[touch], pooled[vision])
+        helps = success_p < SIGNIFICANCE and slope_p is not None and slope_p < SIGNIFICANCE
+        slopes = " vs ".join(
+            "n/a" if fits[name] is None else f"{fits[name][0]:.2f}" for name in (touch, vision)
+        )
+        lines += [
+            f"## Does touch help? {touch} against {vision}",
+            "",
+            f"- {'**met**' if helps else 'not shown'}: touch helps (success higher at one-sided p < "
+            f"{SIGNIFICANCE} and the offset slope below at bootstrap p < {SIGNIFICANCE})",
+            f"- success {hits[touch]}/{n[touch]} vs {hits[vision]}/{n[vision]} episodes, one-sided Fisher p "
+            f"{success_p:.2g}",
+            f"- offset carried over (slope) {slopes}, bootstrap one-sided p "
+            + ("n/a (under 3 put down)" if slope_p is None else f"{slope_p:.2g}")
+            + f" ({SLOPE_DRAWS} resamples)",
+            f"- lifted {lifted[touch]:.2f} vs {lifted[vision]:.2f}: "
+            + ("met" if min(lifted.values()) >= LIFT_TARGET else "**missed**")
+            + f" (both at least {LIFT_TARGET})",
+            "",
+        ]
+    return lines
 
 
 def observation_batch(observations: list[dict]) -> dict:
@@ -351,6 +413,7 @@ def main(argv: list[str] | None = None) -> int:
         "|---|---|" + "---|" * (len(STAGES) + 3),
         *rows,
         "",
+        *touch_lines(raw),
         f"Plot: `{out.with_suffix('').name}.png` (mean over the seeds).",
     ]
     write_results(out, lines, {"command": command, "episodes": raw})

@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import aga_step_cost
+import numpy as np
 import pytest
 import torch
 from msci_bench import results, runs, stats, suites, tasks
@@ -330,6 +331,46 @@ def test_offset_carry_over_is_the_slope_of_the_x_error_on_the_in_hand_offset():
     assert slope == pytest.approx(1.0) and n == 5
     assert offset_carry_over(centred[:2]) is None
     assert offset_carry_over([episode(3, e) for e in (1, 2, 3)]) is None
+
+
+def test_touch_verdict_needs_more_successes_and_a_lower_offset_slope():
+    """Touch helps only when vision + tactile succeeds more often beyond luck and carries less of the in-hand
+    offset over (bootstrap); the lift target is checked for both inputs."""
+    from tactile_place_stages import offset_carry_over, slope_lower_p, touch_lines
+
+    rng = np.random.default_rng(0)
+
+    def episodes(successes, carried, lifted=50):
+        offsets = rng.uniform(-12, 12, 50)
+        return [
+            {
+                "success": i < successes,
+                "lifted": i < lifted,
+                "released": True,
+                "in_hand_x_mm": float(o),
+                "final_error_x_mm": float(carried * o + rng.normal(0, 1)),
+            }
+            for i, o in enumerate(offsets)
+        ]
+
+    makes_up, places_centred = episodes(30, 0.0), episodes(5, 1.0, lifted=35)
+    assert slope_lower_p(makes_up, places_centred) < 0.05
+    assert slope_lower_p(places_centred, makes_up) > 0.95
+    assert slope_lower_p(makes_up[:2], places_centred) is None
+    text = "\n".join(
+        touch_lines({"touch_vision_tactile": {0: makes_up}, "touch_vision_only": {0: places_centred}})
+    )
+    assert "- **met**: touch helps" in text and "success 30/50 vs 5/50 episodes" in text
+    slopes = [offset_carry_over(eps)[0] for eps in (makes_up, places_centred)]
+    assert slopes == [pytest.approx(0.0, abs=0.1), pytest.approx(1.0, abs=0.1)]
+    assert f"(slope) {slopes[0]:.2f} vs {slopes[1]:.2f}, bootstrap" in text
+    assert "lifted 1.00 vs 0.70: **missed**" in text
+    # More successes alone are not enough; nor is a pair with one input missing.
+    same_slope = "\n".join(
+        touch_lines({"vision_tactile": {0: episodes(30, 1.0)}, "vision_only": {0: episodes(5, 1.0)}})
+    )
+    assert "- not shown: touch helps" in same_slope and "lifted 1.00 vs 1.00: met" in same_slope
+    assert touch_lines({"vision_tactile": {0: makes_up}}) == []
 
 
 def test_side_by_side_kitchen_tasks_score_the_subtasks_their_episodes_need():
