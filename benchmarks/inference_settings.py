@@ -65,9 +65,7 @@ def evaluation_budget(work: Path, smoke: bool, eval_episodes: int) -> learning_c
     budget = replace(
         base,
         action_mode=demos["action_mode"],
-        task=learning_curve.kitchen_task(demos["num_subtasks"])
-        if demos["task"] == "kitchen"
-        else demos["task"],
+        task=learning_curve.curve_task(demos["task"], demos["num_subtasks"]),
         **({"observation_size": demos["observation_size"]} if "observation_size" in demos else {}),
     )
     return budget if smoke else replace(budget, episode_length=TASKS[budget.task].episode_length)

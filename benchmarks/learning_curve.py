@@ -509,8 +509,11 @@ def evaluate(
     return result
 
 
-def kitchen_task(num_subtasks: int) -> str:
-    """The Kitchen task (a TASKS name) whose episodes ask for ``num_subtasks`` subtasks."""
+def curve_task(task: str, num_subtasks: int) -> str:
+    """The CURVE_TASKS name of a --task (as demos.json records it too): Kitchen's is the Kitchen task whose
+    episodes ask for ``num_subtasks`` subtasks."""
+    if task != "kitchen":
+        return task
     return next(name for name, count in KITCHEN_SUBTASKS.items() if count == num_subtasks)
 
 
@@ -786,7 +789,7 @@ def main(argv: list[str] | None = None) -> int:
             )
     if args.task != TACTILE_TASK and args.observation_size != TOUCH_OBSERVATION_SIZE:
         parser.error(f"--observation-size is for --task {TACTILE_TASK} only; --task {args.task} got it")
-    task = args.task if args.task != "kitchen" else kitchen_task(args.num_subtasks)
+    task = curve_task(args.task, args.num_subtasks)
     budget = (
         replace(
             SMOKE,

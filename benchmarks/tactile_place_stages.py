@@ -126,11 +126,16 @@ class EpisodeStages:
         }
 
 
+def put_down_episodes(episodes: list[dict]) -> list[dict]:
+    """The episodes that lifted the box (an in-hand offset was measured) and let go of it."""
+    return [e for e in episodes if e["released"] and e["in_hand_x_mm"] is not None]
+
+
 def offset_carry_over(episodes: list[dict]) -> tuple[float, float, int] | None:
     """Theil-Sen slope (the median of the pairwise slopes) and Spearman correlation of the final x error on
     the in-hand x offset, over the episodes that lifted the box and put it down, and their number; None for
     fewer than 3 or no spread in offset. Robust, because a flung box can land metres away."""
-    put_down = [e for e in episodes if e["released"] and e["in_hand_x_mm"] is not None]
+    put_down = put_down_episodes(episodes)
     offsets = np.array([e["in_hand_x_mm"] for e in put_down])
     errors = np.array([e["final_error_x_mm"] for e in put_down])
     if len(put_down) < 3 or offsets.std() == 0:
@@ -146,7 +151,7 @@ def slope_lower_p(a: list[dict], b: list[dict], draws: int = SLOPE_DRAWS) -> flo
     """One-sided bootstrap p for "a carries less of the in-hand offset over than b": the share of resamples
     (each input's put-down episodes drawn with replacement, seeded) in which a's slope is not below b's; None
     when either has under 3 put-down episodes."""
-    put_down = [[e for e in eps if e["released"] and e["in_hand_x_mm"] is not None] for eps in (a, b)]
+    put_down = [put_down_episodes(eps) for eps in (a, b)]
     if min(map(len, put_down)) < 3:
         return None
     rng = np.random.default_rng(0)
