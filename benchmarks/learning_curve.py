@@ -17,8 +17,9 @@ online weights (the same checkpoint with the average left out), a paired compari
 The minutes of a checkpoint are the training process's wall-clock until that checkpoint was written, start-up
 included, summed over resumed segments. Runs are resumable: an interrupted training resumes from its newest
 complete checkpoint (a half-written one is deleted first, never reused), and a finished evaluation is reused
-only for the same lerobot-eval arguments. Writes `<out>.md` (curve and time-to-mastery tables), `<out>.json`
-(raw numbers) and PNG plots of success against minutes and against steps.
+only for the same lerobot-eval arguments. `--train-minutes` gives each training a wall-clock budget too: a run
+that reaches it stops at its newest complete checkpoint, which is then scored. Writes `<out>.md` (curve and
+time-to-mastery tables), `<out>.json` (raw numbers) and PNG plots of success against minutes and against steps.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import argparse
 import json
 import shutil
 import statistics
+import subprocess
 import time
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass, replace
@@ -34,7 +36,7 @@ from pathlib import Path
 
 from msci_bench.overrides import policy_config
 from msci_bench.results import command_line, header_lines, line_chart, write_results
-from msci_bench.runs import BIN, run_logged
+from msci_bench.runs import BIN, run_cli, run_logged
 from msci_bench.suites import DIFFUSION_SIZE, MEANFLOW_LOGIT_NORMAL, TOUCH_METHODS
 from msci_bench.tasks import KITCHEN_ENV_ARGS, KITCHEN_SUBTASKS, TASKS, episode_successes, task_metrics
 from safetensors import safe_open
@@ -83,12 +85,11 @@ class Variant:
     def is_msci(self) -> bool:
         return policy_config(self.base).type == "msci"
 
-    @property
-    def arguments(self) -> str:
-        """The variant's lerobot-train arguments as the results files show them: those added to make demo's,
-        or the other policy's base and those added to it."""
+    def arguments(self, task_base: tuple[str, ...] = DEMO_TRAIN_ARGS) -> str:
+        """The variant's lerobot-train arguments as the results files show them: those added to its task's
+        base settings, or the other policy's base and those added to it."""
         added = " ".join(self.train_args) or "(none)"
-        if self.base != DEMO_TRAIN_ARGS:
+        if self.base != task_base:
             return f"instead of the base: {' '.join(self.base)}; added: {added}"
         return added
 
@@ -245,6 +246,9 @@ class Budget:
     task: str = "kitchen_one_subtask"
     demo_expert_top_k: int = PUSHT_TOP_K  # PushT: msci-record-demos --expert-top-k
     observation_size: int = TOUCH_OBSERVATION_SIZE  # tactile place: the front camera's width and height
+    # Each training's wall-clock budget over all its segments (None: until its steps): a run that reaches it
+    # stops, and its complete checkpoints are scored, the newest one included.
+    train_minutes: float | None = None
 
     def __post_init__(self):
         if self.task not in CURVE_TASKS:
@@ -393,28 +397,45 @@ def train(
         )
     recover_interrupted_segments(timing, run_dir)
     resume_step = drop_partial_checkpoints(run_dir)
-    if resume and resume_step != budget.steps:
+    offset = checkpoint_seconds(timing).get(resume_step, 0.0) if resume_step else 0.0
+    time_left = None if budget.train_minutes is None else budget.train_minutes * 60 - offset
+    if resume and resume_step != budget.steps and (time_left is None or time_left > 0):
         if resume_step is None:
             shutil.rmtree(run_dir, ignore_errors=True)
             run_cmd = cmd
         else:
             config = run_dir / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
             run_cmd = [str(BIN / "lerobot-train"), f"--config_path={config}", "--resume=true"]
-        offset = checkpoint_seconds(timing).get(resume_step, 0.0) if resume_step else 0.0
         log = run_dir.parent / f"seed{seed}.train{len(timing['segments'])}.log"
         # The segment is on disk before it runs (checkpoints None until it ends), so that a runner killed
         # before it could record its checkpoints' times leaves enough to recover them.
-        segment = {"start": time.time(), "offset_s": offset, "resume_step": resume_step, "checkpoints": None}
+        segment = {
+            "start": time.time(),
+            "offset_s": offset,
+            "resume_step": resume_step,
+            "threads": threads,
+            "checkpoints": None,
+        }
         timing["segments"].append(segment)
         run_dir.parent.mkdir(parents=True, exist_ok=True)
         timing_file.write_text(json.dumps(timing, indent=1))
         try:
-            run_logged(run_cmd, log, threads)
+            run_cli(run_cmd, log, threads=threads, timeout=time_left)
+        except (
+            subprocess.TimeoutExpired
+        ):  # the budget ran out: the run ends at its newest complete checkpoint
+            drop_partial_checkpoints(run_dir)
         finally:
             # Checkpoints written before a failure or an interruption keep their times.
             segment["checkpoints"] = segment_checkpoint_seconds(run_dir, segment)
             timing_file.write_text(json.dumps(timing, indent=1))
     return checkpoint_seconds(timing)
+
+
+def training_threads(work: Path, name: str, seed: int) -> list[int | None]:
+    """The torch threads each training segment of a run had (None: a segment from before they were recorded)."""
+    timing = json.loads((work / "train" / name / f"seed{seed}.timing.json").read_text())
+    return [segment.get("threads") for segment in timing["segments"]]
 
 
 def segment_checkpoint_seconds(run_dir: Path, segment: dict, until: int | None = None) -> dict[str, float]:
@@ -507,6 +528,13 @@ def evaluate(
     }
     done.write_text(json.dumps(result, indent=1))
     return result
+
+
+def base_settings(task: str) -> tuple[tuple[str, ...], str]:
+    """The lerobot-train settings a CURVE_TASKS task's variants add to, and what the results files call them."""
+    if task == TACTILE_TASK:
+        return TOUCH_TRAIN_ARGS, "the touch settings"
+    return DEMO_TRAIN_ARGS, "`make demo`"
 
 
 def curve_task(task: str, num_subtasks: int) -> str:
@@ -648,6 +676,13 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         default=[1000],
         help="checkpoint interval: one for every variant, or one per variant",
+    )
+    parser.add_argument(
+        "--train-minutes",
+        type=float,
+        default=None,
+        help="each training's wall-clock budget: a run still short of its steps then stops, and its checkpoints "
+        "so far are scored, its newest one included (default: train every run to its steps)",
     )
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--demo-episodes", type=int, default=80)
@@ -799,6 +834,7 @@ def main(argv: list[str] | None = None) -> int:
             task=task,
             demo_expert_top_k=args.demo_expert_top_k,
             observation_size=args.observation_size,
+            train_minutes=args.train_minutes,
         )
         if args.smoke
         else Budget(
@@ -816,6 +852,7 @@ def main(argv: list[str] | None = None) -> int:
             task=task,
             demo_expert_top_k=args.demo_expert_top_k,
             observation_size=args.observation_size,
+            train_minutes=args.train_minutes,
         )
     )
     if not args.smoke:
@@ -854,7 +891,10 @@ def main(argv: list[str] | None = None) -> int:
     points = {}  # (label, seed) -> [(step, minutes, result)]
     jobs = []
     for (name, seed), seconds in runs.items():
-        steps = sorted(step for step in seconds if args.eval_steps is None or step in args.eval_steps)
+        steps = {step for step in seconds if args.eval_steps is None or step in args.eval_steps}
+        if args.train_minutes is not None and seconds:
+            steps.add(max(seconds))  # where the time budget left the run
+        steps = sorted(steps)
         online_at = set(steps[-3:] if args.online_at is None else args.online_at)
         for step in steps:
             checkpoint = args.work_dir / "train" / name / f"seed{seed}" / "checkpoints" / f"{step:06d}"
@@ -893,6 +933,14 @@ def write_report(
     seeds = sorted({seed for _, seed in points})
     command = command_line(__file__, argv)
     budget = next(iter(budgets.values()))
+    task_base, base_name = base_settings(budget.task)
+    threads = sorted(
+        {
+            str(n)
+            for name, seed in {(label.split(" ")[0], seed) for label, seed in points}
+            for n in training_threads(args.work_dir, name, seed)
+        }
+    )
     metric = budget.metric
     task_title = TASKS[budget.task].title
     order = " ".join(f"'{name}'" for name in budget.demo_subtasks)
@@ -928,18 +976,20 @@ def write_report(
             + "; ".join(
                 f"{name} {b.steps} steps (a checkpoint every {b.save_every})" for name, b in budgets.items()
             )
+            + (f", at most {budget.train_minutes:g} minutes each" if budget.train_minutes is not None else "")
             + f", batch {budget.batch_size}, make demo's cosine learning rate over each run's steps unless the variant "
             f"sets another; {budget.num_workers} "
-            f"data-loading worker(s), {args.threads} torch thread(s) per process, device {budget.device}, "
+            f"data-loading worker(s), {'/'.join(threads)} torch thread(s) per training (None: not recorded), "
+            f"{args.threads} per evaluation, device {budget.device}, "
             f"{args.train_jobs} training(s) at a time (a checkpoint's minutes include whatever else ran on the "
             "machine meanwhile)",
             demos_line,
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "
             f"--seed {args.eval_seed} + training seed; training seeds {seeds}",
-            "base settings (`make demo`): `" + " ".join(DEMO_TRAIN_ARGS) + "`",
+            f"base settings ({base_name}): `" + " ".join(task_base) + "`",
             *(
                 [
-                    "unfinished (--eval-only; scored as far as trained): "
+                    "unfinished (--eval-only or --train-minutes; scored as far as trained): "
                     + "; ".join(
                         f"{name} seed {seed} to step {step} of {budgets[name].steps}"
                         for (name, seed), step in sorted(unfinished.items())
@@ -953,7 +1003,7 @@ def write_report(
     lines += ["| variant | lerobot-train arguments added |", "|---|---|"]
     for name in dict.fromkeys(label.split(" ")[0] for label in labels):
         variant = VARIANTS[name]
-        lines.append(f"| {name} | `{variant.arguments}` — {variant.description} |")
+        lines.append(f"| {name} | `{variant.arguments(task_base)}` — {variant.description} |")
     lines += [
         "",
         f"## Success ({metric}) per checkpoint",

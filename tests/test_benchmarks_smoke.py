@@ -5,6 +5,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -640,7 +641,14 @@ def test_learning_curve_smoke_trains_resumes_and_scores_average_and_online_weigh
     )
     text = out.read_text()
     assert "| fast_ema | 2 |" in text and "| fast_ema | 4 |" not in text
-    assert "unfinished (--eval-only; scored as far as trained): fast_ema seed 0 to step 2 of 4" in text
+    assert (
+        "unfinished (--eval-only or --train-minutes; scored as far as trained): fast_ema seed 0 to step 2 of 4"
+        in text
+    )
+    assert "1 torch thread(s) per training (None: not recorded), 1 per evaluation" in text
+    # Under a time budget the newest checkpoint of a run it cut short is scored even where --eval-steps skips it.
+    assert learning_curve.main([*argv, "--eval-only", "--train-minutes", "60", "--eval-steps", "4"]) == 0
+    assert "| fast_ema | 2 |" in out.read_text() and "at most 60 minutes each" in out.read_text()
     with pytest.raises(SystemExit, match="has not been trained"):
         learning_curve.main([*argv, "--eval-only", "--seeds", "1"])
     assert learning_curve.main([*argv, "--train-only"]) == 0
@@ -880,6 +888,9 @@ def test_learning_curve_smoke_on_tactile_place_with_and_without_touch(tmp_path, 
     text = out.read_text()
     assert "tactile place, success at 1 NFE" in text and "| touch_vision_only | 4 | " in text
     assert "`msci-record-demos --task tactile_place --observation-size 32`" in text
+    # The variants' arguments are shown against the touch settings, not make demo's.
+    assert "base settings (the touch settings): `" + " ".join(learning_curve.TOUCH_TRAIN_ARGS) + "`" in text
+    assert "| touch_vision_tactile | `--policy.drop_n_last_frames=0 --policy.min_state_range=0.05` —" in text
     # Demos at another camera size are not reused; the option and the variants belong to tactile place.
     with pytest.raises(SystemExit, match="holds demos recorded with"):
         learning_curve.main([*argv[:6], "--observation-size", "48", *argv[8:]])
@@ -959,6 +970,39 @@ def test_learning_curve_drops_partial_checkpoints(tmp_path):
     assert learning_curve.drop_partial_checkpoints(run) == 2
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["000002", "last"]
     assert (run / "checkpoints" / "last").resolve().name == "000002"
+
+
+def test_learning_curve_time_budget_stops_a_training_at_its_newest_complete_checkpoint(tmp_path, monkeypatch):
+    """--train-minutes: lerobot-train gets the time left as its timeout; when it is killed mid-checkpoint the
+    half-written checkpoint goes and the run ends at the complete one; a run whose budget is spent is not
+    resumed."""
+    import learning_curve
+
+    calls, run = [], tmp_path / "train" / "demo" / "seed0"
+
+    def killed_training(cmd, log, *, threads, timeout):
+        calls.append(timeout)
+        write_checkpoints(run, (2, 4), with_weights=(2,))  # killed while step 4's weights were written
+        weights = run / "checkpoints" / "000002" / "pretrained_model" / "model.safetensors"
+        os.utime(weights, (time.time() + 30, time.time() + 30))  # 30 s into the segment
+        raise subprocess.TimeoutExpired(cmd, timeout)
+
+    monkeypatch.setattr(learning_curve, "run_cli", killed_training)
+    variant, demos = learning_curve.VARIANTS["demo"], tmp_path / "demos"
+    budget = replace(learning_curve.SMOKE, train_minutes=1.0)
+    seconds = learning_curve.train("demo", variant, 0, demos, tmp_path, budget, threads=2)
+    assert calls == [60.0] and set(seconds) == {2} and 29 < seconds[2] < 40
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["000002", "last"]
+    assert learning_curve.training_threads(tmp_path, "demo", 0) == [2]
+    # Half a minute left: resumed with that as its timeout. None left: not resumed.
+    learning_curve.train(
+        "demo", variant, 0, demos, tmp_path, replace(budget, train_minutes=seconds[2] / 60 + 0.5), 1
+    )
+    assert len(calls) == 2 and calls[1] == pytest.approx(30.0)
+    assert learning_curve.train(
+        "demo", variant, 0, demos, tmp_path, replace(budget, train_minutes=0.1), 1
+    ) == {2: seconds[2]}
+    assert len(calls) == 2
 
 
 def test_learning_curve_recovers_the_times_of_a_killed_runners_checkpoints(tmp_path):
@@ -1070,7 +1114,8 @@ def test_rtc_sim_arm_smoke_times_lerobot_rollout_under_both_engines(tmp_path):
 def test_gpu_suite_smoke_installs_its_bundle_in_a_fresh_venv_and_runs_the_learning_curve_there(tmp_path):
     """The GPU script's smoke mode on this CPU: a bundle of wheels (LeRobot's, fetched from the package index, and
     this plugin's) is installed with no network into a fresh venv that also sees this environment's packages,
-    and the learning-curve smoke runs from that venv's console scripts, two trainings at a time."""
+    and the learning-curve smokes (Kitchen, and the touch comparison beside it) run from that venv's console
+    scripts, two trainings at a time each."""
     import gpu_bundle
     import lerobot
 
@@ -1099,9 +1144,14 @@ def test_gpu_suite_smoke_installs_its_bundle_in_a_fresh_venv_and_runs_the_learni
     assert f"plugin imported from {site / 'lerobot_policy_msci'}" in machine
     assert (venv / "bin" / "lerobot-train").is_file() and (venv / "bin" / "msci-record-demos").is_file()
     # The trainings ran from the venv's console scripts.
-    timing = json.loads((tmp_path / "work" / "train" / "demo" / "seed0.timing.json").read_text())
-    assert timing["command"][0] == str(venv / "bin" / "lerobot-train")
+    for suite, variant in (("kitchen", "demo"), ("touch", "touch_vision_only")):
+        timing = json.loads((tmp_path / "work" / suite / "train" / variant / "seed0.timing.json").read_text())
+        assert timing["command"][0] == str(venv / "bin" / "lerobot-train")
     text = (out / "kitchen_learning_curve.md").read_text()
     assert "| demo | 4 |" in text and "| fast_ema | 4 |" in text and "2 training(s) at a time" in text
-    for plot in ("kitchen_learning_curve_vs_minutes.png", "kitchen_learning_curve_vs_steps.png"):
-        assert (out / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The touch comparison ran beside it: both inputs, on tactile place.
+    text = (out / "tactile_place_touch_learning_curve.md").read_text()
+    assert "| touch_vision_tactile | 4 |" in text and "| touch_vision_only | 4 |" in text
+    for name in ("kitchen_learning_curve", "tactile_place_touch_learning_curve"):
+        for plot in (f"{name}_vs_minutes.png", f"{name}_vs_steps.png"):
+            assert (out / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
