@@ -977,7 +977,7 @@ def write_report(
                 f"{name} {b.steps} steps (a checkpoint every {b.save_every})" for name, b in budgets.items()
             )
             + (f", at most {budget.train_minutes:g} minutes each" if budget.train_minutes is not None else "")
-            + f", batch {budget.batch_size}, make demo's cosine learning rate over each run's steps unless the variant "
+            + f", batch {budget.batch_size}, the base settings' cosine learning rate over each run's steps unless the variant "
             f"sets another; {budget.num_workers} "
             f"data-loading worker(s), {'/'.join(threads)} torch thread(s) per training (None: not recorded), "
             f"{args.threads} per evaluation, device {budget.device}, "
