@@ -93,6 +93,8 @@ if [ "$touch_suite" != 0 ]; then
     --work-dir "$work/touch" \
     --out "$out/tactile_place_touch_learning_curve.md" >"$out/touch_runner.log" 2>&1 &
   touch_pid=$!
+  # A failed Kitchen runner (set -e) does not leave the touch runner behind.
+  trap 'kill "$touch_pid" 2>/dev/null || true' EXIT
 fi
 "$py" learning_curve.py "${kitchen[@]}" --work-dir "$work/kitchen" --out "$out/kitchen_learning_curve.md" \
   2>&1 | tee "$out/runner.log"
