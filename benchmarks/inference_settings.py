@@ -175,14 +175,14 @@ def main(argv: list[str] | None = None) -> int:
 
     command = command_line(__file__, argv)
     title = TASKS[task].title
-    task_base, base_name = learning_curve.base_settings(task)
+    _, base_name = learning_curve.base_settings(task)
     lines = header_lines(
         f"Inference settings: {title}, {metric} of the same checkpoints",
         args.smoke,
         command,
         [
             f"checkpoints: `{args.variant}` of benchmarks/learning_curve.py (lerobot-train arguments against the "
-            f"base settings ({base_name}): `{learning_curve.VARIANTS[args.variant].arguments(task_base)}`), step {args.step}, "
+            f"base settings ({base_name}): `{learning_curve.VARIANTS[args.variant].arguments}`), step {args.step}, "
             f"training seeds {args.seeds}",
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per checkpoint and setting, "
             f"lerobot-eval --seed {args.eval_seed} + training seed"

@@ -85,11 +85,12 @@ class Variant:
     def is_msci(self) -> bool:
         return policy_config(self.base).type == "msci"
 
-    def arguments(self, task_base: tuple[str, ...] = DEMO_TRAIN_ARGS) -> str:
+    @property
+    def arguments(self) -> str:
         """The variant's lerobot-train arguments as the results files show them: those added to its task's
         base settings, or the other policy's base and those added to it."""
         added = " ".join(self.train_args) or "(none)"
-        if self.base != task_base:
+        if self.base != base_settings(self.task)[0]:
             return f"instead of the base: {' '.join(self.base)}; added: {added}"
         return added
 
@@ -421,9 +422,8 @@ def train(
         timing_file.write_text(json.dumps(timing, indent=1))
         try:
             run_cli(run_cmd, log, threads=threads, timeout=time_left)
-        except (
-            subprocess.TimeoutExpired
-        ):  # the budget ran out: the run ends at its newest complete checkpoint
+        except subprocess.TimeoutExpired:
+            # The budget ran out: the run ends at its newest complete checkpoint.
             drop_partial_checkpoints(run_dir)
         finally:
             # Checkpoints written before a failure or an interruption keep their times.
@@ -530,8 +530,9 @@ def evaluate(
     return result
 
 
-def base_settings(task: str) -> tuple[tuple[str, ...], str]:
-    """The lerobot-train settings a CURVE_TASKS task's variants add to, and what the results files call them."""
+def base_settings(task: str | None) -> tuple[tuple[str, ...], str]:
+    """The lerobot-train settings a task's variants add to (None: the state tasks'), and what the results files
+    call them."""
     if task == TACTILE_TASK:
         return TOUCH_TRAIN_ARGS, "the touch settings"
     return DEMO_TRAIN_ARGS, "`make demo`"
@@ -1003,7 +1004,7 @@ def write_report(
     lines += ["| variant | lerobot-train arguments added |", "|---|---|"]
     for name in dict.fromkeys(label.split(" ")[0] for label in labels):
         variant = VARIANTS[name]
-        lines.append(f"| {name} | `{variant.arguments(task_base)}` — {variant.description} |")
+        lines.append(f"| {name} | `{variant.arguments}` — {variant.description} |")
     lines += [
         "",
         f"## Success ({metric}) per checkpoint",
