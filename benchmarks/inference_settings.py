@@ -84,7 +84,7 @@ def one_sided_p(metric: str, setting: list[dict], as_trained: list[dict]) -> str
         wins, losses = sum(a > b for a, b in pairs), sum(a < b for a, b in pairs)
         better = wins >= losses
         p = one_sided_sign_p(wins, losses) if better else one_sided_sign_p(losses, wins)
-        return f"{p:.3f} ({'higher' if better else 'lower'}; {wins} / {losses} episodes)"
+        return f"{p:.2g} ({'higher' if better else 'lower'}; {wins} / {losses} episodes)"
     outcomes, base_outcomes = (
         [success for info in infos for success in episode_successes(info)] for infos in (setting, as_trained)
     )
@@ -96,7 +96,7 @@ def one_sided_p(metric: str, setting: list[dict], as_trained: list[dict]) -> str
         if better
         else one_sided_fisher_p(base_successes, base_episodes, successes, episodes)
     )
-    return f"{p:.3f} ({'higher' if better else 'lower'})"
+    return f"{p:.2g} ({'higher' if better else 'lower'})"
 
 
 def main(argv: list[str] | None = None) -> int:
