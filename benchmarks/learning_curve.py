@@ -35,7 +35,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from msci_bench.overrides import policy_config
-from msci_bench.results import command_line, header_lines, line_chart, write_results
+from msci_bench.results import command_line, earlier_results_line, header_lines, line_chart, write_results
 from msci_bench.runs import BIN, run_cli, run_logged
 from msci_bench.suites import DIFFUSION_SIZE, MEANFLOW_LOGIT_NORMAL, TOUCH_METHODS
 from msci_bench.tasks import KITCHEN_ENV_ARGS, KITCHEN_SUBTASKS, TASKS, episode_successes, task_metrics
@@ -384,10 +384,10 @@ def train(
     """Train (or resume, or reuse) one run; returns {step: training seconds until that checkpoint}. Without
     ``resume`` an unfinished run is left where it stopped and only its complete checkpoints are returned."""
     run_dir = work / "train" / name / f"seed{seed}"
-    timing_file = run_dir.parent / f"seed{seed}.timing.json"
+    timing_file = timing_path(work, name, seed)
     cmd = train_command(variant, seed, demos, run_dir, budget)
     if not resume and not timing_file.is_file():
-        raise SystemExit(f"--eval-only: {run_dir} has not been trained; run without --eval-only first")
+        return {}  # never trained: reported as unfinished at step 0
     timing = (
         json.loads(timing_file.read_text()) if timing_file.is_file() else {"command": cmd, "segments": []}
     )
@@ -432,9 +432,14 @@ def train(
     return checkpoint_seconds(timing)
 
 
+def timing_path(work: Path, name: str, seed: int) -> Path:
+    """A run's training segments and checkpoint times; the work dir holds the run once it exists."""
+    return work / "train" / name / f"seed{seed}.timing.json"
+
+
 def training_threads(work: Path, name: str, seed: int) -> list[int | None]:
     """The torch threads each training segment of a run had (None: a segment from before they were recorded)."""
-    timing = json.loads((work / "train" / name / f"seed{seed}.timing.json").read_text())
+    timing = json.loads(timing_path(work, name, seed).read_text())
     return [segment.get("threads") for segment in timing["segments"]]
 
 
@@ -528,6 +533,44 @@ def evaluate(
     }
     done.write_text(json.dumps(result, indent=1))
     return result
+
+
+def earlier_points(
+    paths: list[Path], budgets: dict[str, Budget], runs: list[tuple[str, int]], eval_seed: int
+) -> dict[tuple[str, int], list[tuple[int, float, dict]]]:
+    """The scored checkpoints of ``runs`` as earlier results files (this script's JSON) hold them, for runs whose
+    work dir is gone: (label, seed) -> [(step, minutes, result)], each run from the first file that has it.
+    Refused unless the file's budget for the variant and the run's evaluation seed are this invocation's."""
+    found: dict[tuple[str, int], list[tuple[int, float, dict]]] = {}
+    for path in paths:
+        earlier = json.loads(path.read_text())
+        have = {(label.split(" ")[0], seed) for label, seed in found}
+        rows_by_run: dict[tuple[str, int], list[tuple[str, int, dict]]] = {}
+        for label, by_step in earlier["points"].items():
+            for step, rows in by_step.items():
+                for row in rows:
+                    run = (label.split(" ")[0], row["seed"])
+                    if run in runs and run not in have:
+                        rows_by_run.setdefault(run, []).append((label, int(step), row))
+        for (name, seed), rows in rows_by_run.items():
+            wanted, recorded = json.loads(json.dumps(vars(budgets[name]))), earlier["budgets"][name]
+            differ = [
+                f"{key} {recorded.get(key)!r} there, {wanted.get(key)!r} here"
+                for key in sorted(wanted.keys() | recorded.keys())
+                if recorded.get(key) != wanted.get(key)
+            ]
+            if differ:
+                raise SystemExit(f"--earlier-results {path}: {name}'s budget differs: " + "; ".join(differ))
+            for label, step, row in rows:
+                scored_with = next(arg for arg in row["command"] if arg.startswith("--seed="))
+                if scored_with != f"--seed={eval_seed + seed}":
+                    raise SystemExit(
+                        f"--earlier-results {path}: {label} seed {seed} was scored with lerobot-eval "
+                        f"{scored_with}, not --seed={eval_seed + seed} (--eval-seed {eval_seed} + training seed)"
+                    )
+                result = {key: value for key, value in row.items() if key not in ("seed", "minutes")}
+                found.setdefault((label, seed), []).append((step, row["minutes"], result))
+    return found
 
 
 def base_settings(task: str | None) -> tuple[tuple[str, ...], str]:
@@ -784,9 +827,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--eval-only",
         action="store_true",
-        help="score the checkpoints the runs have, train nothing (an unfinished run is reported as far as it got)",
+        help="score the checkpoints the runs have, train nothing (a run that stopped early or never started is "
+        "reported as far as it got)",
     )
     parser.add_argument("--work-dir", type=Path, default=Path("outputs/learning_curve"))
+    parser.add_argument(
+        "--earlier-results",
+        nargs="+",
+        type=Path,
+        default=[],
+        help="results JSON files of this script that stand in for runs the work dir does not hold (their "
+        "checkpoints gone): such a run is taken, neither trained nor scored, from the first file that has it",
+    )
     parser.add_argument("--out", type=Path, default=RESULTS / "learning_curve" / "kitchen_one_subtask.md")
     parser.add_argument("--smoke", action="store_true")
     args = parser.parse_args(argv)
@@ -878,6 +930,14 @@ def main(argv: list[str] | None = None) -> int:
 
     # Seed by seed: with --train-jobs equal to the number of variants, a seed's variants share the machine alike.
     trainings = [(name, seed) for seed in args.seeds for name in args.variants]
+    earlier = earlier_points(
+        args.earlier_results,
+        budgets,
+        [run for run in trainings if not timing_path(args.work_dir, *run).is_file()],
+        args.eval_seed,
+    )
+    earlier_runs = {(label.split(" ")[0], seed) for label, seed in earlier}
+    trainings = [run for run in trainings if run not in earlier_runs]
     with ThreadPoolExecutor(args.train_jobs) as pool, tqdm(total=len(trainings), desc="lerobot-train") as bar:
         futures = {pool.submit(train_run, run): run for run in trainings}
         for future in futures:
@@ -888,6 +948,12 @@ def main(argv: list[str] | None = None) -> int:
         runs = {futures[future]: future.result() for future in futures}
     if args.train_only:
         return 0
+    if args.eval_only and not any(runs.values()) and not earlier:
+        raise SystemExit(
+            f"--eval-only: no run has been trained in {args.work_dir} ("
+            + ", ".join(f"{name} seed {seed}" for name, seed in trainings)
+            + "); run without --eval-only first"
+        )
 
     points = {}  # (label, seed) -> [(step, minutes, result)]
     jobs = []
@@ -913,12 +979,22 @@ def main(argv: list[str] | None = None) -> int:
 
     with ThreadPoolExecutor(args.eval_jobs) as pool:
         results = list(tqdm(pool.map(evaluate_job, jobs), total=len(jobs), desc="lerobot-eval"))
+    threads = {run: training_threads(args.work_dir, *run) for run, seconds in runs.items() if seconds}
     for (label, seed, step, _), result in zip(jobs, results, strict=True):
-        name = label.split(" ")[0]
-        points.setdefault((label, seed), []).append((step, runs[(name, seed)][step] / 60, result))
+        run = (label.split(" ")[0], seed)
+        points.setdefault((label, seed), []).append(
+            (step, runs[run][step] / 60, {**result, "training_threads": threads[run]})
+        )
+    variant_order = {name: i for i, name in enumerate(args.variants)}
+    points = dict(
+        sorted(
+            {**earlier, **points}.items(),
+            key=lambda item: (variant_order[item[0][0].split(" ")[0]], item[0][0], item[0][1]),
+        )
+    )
     newest = {run: max(seconds_at_step, default=0) for run, seconds_at_step in runs.items()}
     unfinished = {run: step for run, step in newest.items() if step < budgets[run[0]].steps}
-    write_report(args, budgets, points, argv, unfinished)
+    write_report(args, budgets, points, argv, unfinished, earlier_runs)
     return 0
 
 
@@ -928,18 +1004,22 @@ def write_report(
     points: dict,
     argv: list[str] | None,
     unfinished: dict[tuple[str, int], int],
+    earlier_runs: set[tuple[str, int]],
 ) -> None:
-    """The results file; ``unfinished`` gives the newest checkpoint of each run that stopped short of its steps."""
+    """The results file; ``unfinished`` gives the newest checkpoint of each run that stopped short of its steps,
+    ``earlier_runs`` the runs taken from --earlier-results."""
     labels = list(dict.fromkeys(label for label, _ in points))
     seeds = sorted({seed for _, seed in points})
     command = command_line(__file__, argv)
     budget = next(iter(budgets.values()))
     task_base, base_name = base_settings(budget.task)
+    # Results files from before the threads were kept in them give None.
     threads = sorted(
         {
             str(n)
-            for name, seed in {(label.split(" ")[0], seed) for label, seed in points}
-            for n in training_threads(args.work_dir, name, seed)
+            for rows in points.values()
+            for *_, result in rows
+            for n in result.get("training_threads", [None])
         }
     )
     metric = budget.metric
@@ -988,6 +1068,14 @@ def write_report(
             f"evaluation: {budget.eval_episodes} episodes of {budget.episode_length} steps per point, lerobot-eval "
             f"--seed {args.eval_seed} + training seed; training seeds {seeds}",
             f"base settings ({base_name}): `" + " ".join(task_base) + "`",
+            *earlier_results_line(
+                args.earlier_results,
+                {
+                    name: [seed for n, seed in sorted(earlier_runs) if n == name]
+                    for name in budgets
+                    if any(n == name for n, _ in earlier_runs)
+                },
+            ),
             *(
                 [
                     "unfinished (--eval-only or --train-minutes; scored as far as trained): "

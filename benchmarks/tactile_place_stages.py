@@ -35,7 +35,7 @@ import torch
 from learning_curve import is_complete_checkpoint
 from lerobot.envs.utils import preprocess_observation
 from lerobot.policies.factory import make_pre_post_processors
-from msci_bench.results import grouped_bar_chart, header_lines, write_results
+from msci_bench.results import earlier_results_line, grouped_bar_chart, header_lines, write_results
 from msci_bench.stats import SIGNIFICANCE, one_sided_fisher_p
 from tqdm import tqdm
 
@@ -293,6 +293,49 @@ def checkpoints(work: Path, step: int | None = None) -> dict[str, dict[int, Path
     return found
 
 
+def earlier_episodes(
+    paths: list[Path], settings: dict, have: dict[str, dict[int, Path]], parse
+) -> dict[str, dict[int, list[dict]]]:
+    """The episodes of runs the work dir does not hold (their checkpoints gone) as earlier results files (this
+    script's JSON) hold them: method -> training seed -> episodes, each run from the first file that has it.
+    Refused unless the file rolled out the same ``settings`` (``parse`` reads its command's)."""
+    found: dict[str, dict[int, list[dict]]] = {}
+    for path in paths:
+        earlier = json.loads(path.read_text())
+        recorded = rollout_settings(parse(shlex.split(earlier["command"])[2:]))
+        differ = [
+            f"{key} {recorded[key]} there, {value} here"
+            for key, value in settings.items()
+            if recorded[key] != value
+        ]
+        if differ:
+            raise SystemExit(
+                f"--earlier-results {path}: rolled out with other settings: " + "; ".join(differ)
+            )
+        for method, by_seed in earlier["episodes"].items():
+            for seed, episodes in by_seed.items():
+                if (
+                    method == EXPERT_ROW
+                    or int(seed) in have.get(method, {})
+                    or int(seed) in found.get(method, {})
+                ):
+                    continue
+                if not all(e.keys() == EPISODE_KEYS for e in episodes):
+                    raise SystemExit(
+                        f"--earlier-results {path}: {method} seed {seed}'s episodes are an earlier version's"
+                    )
+                found.setdefault(method, {})[int(seed)] = episodes
+    return found
+
+
+def rollout_settings(args: argparse.Namespace) -> dict:
+    """What makes two rollouts of a checkpoint the same episodes."""
+    return {
+        f"--{name.replace('_', '-')}": getattr(args, name)
+        for name in ("step", "episodes", "episode_length", "first_seed", "batch_size")
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -312,14 +355,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--first-seed", type=int, default=200_000, help="env seed of the first episode")
     parser.add_argument("--smoke", action="store_true", help="one 20-step episode per checkpoint")
     parser.add_argument("--out", type=Path, default=None)
-    args = parser.parse_args(argv)
-    for name in ("episodes", "batch_size", "episode_length"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
-    if args.smoke:
-        args.episodes, args.batch_size, args.episode_length = 1, 1, 20
+    parser.add_argument(
+        "--earlier-results",
+        nargs="+",
+        type=Path,
+        default=[],
+        help="results JSON files of this script that stand in for runs the work dir does not hold (their "
+        "checkpoints gone), rolled out with the same --step, --episodes, --episode-length, --first-seed and "
+        "--batch-size: such a run is taken from the first file that has it",
+    )
+
+    def parse(arguments: list[str] | None) -> argparse.Namespace:
+        parsed = parser.parse_args(arguments)
+        for name in ("episodes", "batch_size", "episode_length"):
+            if getattr(parsed, name) < 1:
+                parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(parsed, name)}")
+        if parsed.smoke:
+            parsed.episodes, parsed.batch_size, parsed.episode_length = 1, 1, 20
+        return parsed
+
+    args = parse(argv)
     torch.set_num_threads(1)
     runs = checkpoints(args.work_dir, args.step)
+    earlier = earlier_episodes(args.earlier_results, rollout_settings(args), runs, parse)
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
     batches = [seeds[i : i + args.batch_size] for i in range(0, len(seeds), args.batch_size)]
     raw: dict[str, dict[int, list[dict]]] = {}
@@ -343,6 +401,8 @@ def main(argv: list[str] | None = None) -> int:
                         bar.update()
                     done.write_text(json.dumps(episodes))
                 raw.setdefault(method, {})[train_seed] = episodes
+    for method, by_seed in earlier.items():
+        raw[method] = dict(sorted({**raw.get(method, {}), **by_seed}.items()))
     raw[EXPERT_ROW] = {0: expert_rollout(seeds, args.episode_length)}
 
     def rate(episodes: list[dict], stage: str) -> float:
@@ -397,6 +457,7 @@ def main(argv: list[str] | None = None) -> int:
             ),
             f"{args.episodes} episodes of at most {args.episode_length} steps per checkpoint, env seeds "
             f"{seeds[0]}..{seeds[-1]}, {args.batch_size} in lockstep, 1 torch thread",
+            *earlier_results_line(args.earlier_results, earlier),
         ],
     ) + [
         "Rate of episodes that reached each stage, one value per training seed (in seed order). Lifted: the",

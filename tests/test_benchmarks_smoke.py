@@ -605,13 +605,16 @@ def test_learning_curve_smoke_trains_resumes_and_scores_average_and_online_weigh
     """Two Kitchen demos, one 4-step lerobot-train run with a checkpoint every 2 steps and the weight average,
     each checkpoint scored with lerobot-eval, the last ones also with the online weights; then a cut-off run is
     scored as far as it got without training (--eval-only), and resumes from its last complete checkpoint, its
-    half-written one deleted, not reused."""
+    half-written one deleted, not reused. A work dir that has lost the run reports it from the earlier results."""
     import learning_curve
 
     work, out = tmp_path / "work", tmp_path / "curve.md"
     argv = ["--smoke", "--variants", "fast_ema", "--work-dir", str(work), "--out", str(out)]
     assert learning_curve.main(argv) == 0
     text = out.read_text()
+    first = tmp_path / "first.json"
+    shutil.copy(out.with_suffix(".json"), first)
+    first_table = [line for line in text.splitlines() if line.startswith("| fast_ema")]
     assert "| fast_ema | 2 |" in text and "| fast_ema | 4 |" in text
     assert "| fast_ema (online weights) | 4 |" in text
     assert (
@@ -649,7 +652,7 @@ def test_learning_curve_smoke_trains_resumes_and_scores_average_and_online_weigh
     # Under a time budget the newest checkpoint of a run it cut short is scored even where --eval-steps skips it.
     assert learning_curve.main([*argv, "--eval-only", "--train-minutes", "60", "--eval-steps", "4"]) == 0
     assert "| fast_ema | 2 |" in out.read_text() and "at most 60 minutes each" in out.read_text()
-    with pytest.raises(SystemExit, match="has not been trained"):
+    with pytest.raises(SystemExit, match="no run has been trained"):
         learning_curve.main([*argv, "--eval-only", "--seeds", "1"])
     assert learning_curve.main([*argv, "--train-only"]) == 0
     assert learning_curve.is_complete_checkpoint(run / "checkpoints" / "000004")
@@ -658,6 +661,34 @@ def test_learning_curve_smoke_trains_resumes_and_scores_average_and_online_weigh
     assert len(segments) == 2 and set(segments[1]["checkpoints"]) == {"4"}
     assert segments[1]["offset_s"] == segments[0]["checkpoints"]["2"]
     assert (work / "train" / "fast_ema" / "seed0.train1.log").is_file()
+
+    # A work dir without the run (its checkpoints gone) takes it from the earlier results, neither trained nor
+    # scored; only the same budget and evaluation seeds are taken, and a run in no file is still missing.
+    gone, merged = tmp_path / "gone", tmp_path / "merged.md"
+    again = [
+        "--smoke",
+        "--variants",
+        "fast_ema",
+        "--work-dir",
+        str(gone),
+        "--out",
+        str(merged),
+        "--eval-only",
+    ]
+    assert learning_curve.main([*again, "--earlier-results", str(first)]) == 0
+    assert not (gone / "train").exists()
+    assert [line for line in merged.read_text().splitlines() if line.startswith("| fast_ema")] == first_table
+    assert "fast_ema seed(s) 0" in merged.read_text()
+    assert "1 torch thread(s) per training" in merged.read_text()
+    with pytest.raises(SystemExit, match="budget differs: train_minutes None there, 60.0 here"):
+        learning_curve.main([*again, "--earlier-results", str(first), "--train-minutes", "60"])
+    with pytest.raises(SystemExit, match="scored with lerobot-eval --seed=200000, not --seed=7"):
+        learning_curve.main([*again, "--earlier-results", str(first), "--eval-seed", "7"])
+    # A run in neither is reported as not trained (unfinished at step 0).
+    assert learning_curve.main([*again, "--earlier-results", str(first), "--seeds", "0", "1"]) == 0
+    assert "fast_ema seed 1 to step 0 of 4" in merged.read_text()
+    with pytest.raises(SystemExit, match="no run has been trained"):
+        learning_curve.main([*again, "--seeds", "0"])
 
 
 def test_learning_curve_smoke_trains_and_scores_lerobots_diffusion_baseline(tmp_path):
@@ -911,6 +942,15 @@ def test_learning_curve_smoke_on_tactile_place_with_and_without_touch(tmp_path, 
     assert list((work / "train" / "touch_vision_only" / "seed0" / "checkpoints" / "000004").glob("stages_*"))
     with pytest.raises(SystemExit, match="no checkpoints"):
         tactile_place_stages.main([*stages[:3], "6", *stages[4:]])
+    # A run whose checkpoints are gone is taken from the earlier results, if they rolled out the same episodes.
+    earlier = tmp_path / "stages_before.json"
+    shutil.copy(stages_out.with_suffix(".json"), earlier)
+    shutil.rmtree(work / "train" / "touch_vision_only")
+    assert tactile_place_stages.main([*stages, "--earlier-results", str(earlier)]) == 0
+    row = next(line for line in stages_text.splitlines() if line.startswith("| touch_vision_only |"))
+    assert row in stages_out.read_text() and "touch_vision_only seed(s) 0" in stages_out.read_text()
+    with pytest.raises(SystemExit, match="--first-seed 200000 there, 5 here"):
+        tactile_place_stages.main([*stages, "--first-seed", "5", "--earlier-results", str(earlier)])
     # The same demos time the touch variants' training loop.
     import training_throughput
 

@@ -38,6 +38,18 @@ def header_lines(title: str, smoke: bool, command: str, budget: list[str]) -> li
     ]
 
 
+def earlier_results_line(paths: Sequence[Path], seeds: Mapping[str, Sequence[int]]) -> list[str]:
+    """The header line naming the runs that earlier results files stood in for (``seeds``: per method or
+    variant); none when they stood in for nothing."""
+    if not seeds:
+        return []
+    runs = "; ".join(f"{name} seed(s) {', '.join(map(str, by_seed))}" for name, by_seed in seeds.items())
+    files = ", ".join(f"`{path}`" for path in paths)
+    return [
+        f"earlier results (runs the work dir does not hold, as recorded there; the first of {files} that has a run gives it): {runs}"
+    ]
+
+
 def write_results(out: Path, lines: list[str], raw: dict) -> None:
     """The markdown to ``out`` (``.md`` added when it has another suffix or none) and ``raw`` to the JSON file
     beside it; prints the markdown."""
