@@ -35,7 +35,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from msci_bench.overrides import policy_config
-from msci_bench.results import command_line, earlier_results_line, header_lines, line_chart, write_results
+from msci_bench.results import (
+    add_earlier_results_argument,
+    command_line,
+    earlier_results_line,
+    header_lines,
+    line_chart,
+    write_results,
+)
 from msci_bench.runs import BIN, run_cli, run_logged
 from msci_bench.suites import DIFFUSION_SIZE, MEANFLOW_LOGIT_NORMAL, TOUCH_METHODS
 from msci_bench.tasks import KITCHEN_ENV_ARGS, KITCHEN_SUBTASKS, TASKS, episode_successes, task_metrics
@@ -831,14 +838,7 @@ def main(argv: list[str] | None = None) -> int:
         "reported as far as it got)",
     )
     parser.add_argument("--work-dir", type=Path, default=Path("outputs/learning_curve"))
-    parser.add_argument(
-        "--earlier-results",
-        nargs="+",
-        type=Path,
-        default=[],
-        help="results JSON files of this script that stand in for runs the work dir does not hold (their "
-        "checkpoints gone): such a run is taken, neither trained nor scored, from the first file that has it",
-    )
+    add_earlier_results_argument(parser, "with the same budget and evaluation seeds")
     parser.add_argument("--out", type=Path, default=RESULTS / "learning_curve" / "kitchen_one_subtask.md")
     parser.add_argument("--smoke", action="store_true")
     args = parser.parse_args(argv)

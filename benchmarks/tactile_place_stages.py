@@ -35,7 +35,13 @@ import torch
 from learning_curve import is_complete_checkpoint
 from lerobot.envs.utils import preprocess_observation
 from lerobot.policies.factory import make_pre_post_processors
-from msci_bench.results import earlier_results_line, grouped_bar_chart, header_lines, write_results
+from msci_bench.results import (
+    add_earlier_results_argument,
+    earlier_results_line,
+    grouped_bar_chart,
+    header_lines,
+    write_results,
+)
 from msci_bench.stats import SIGNIFICANCE, one_sided_fisher_p
 from tqdm import tqdm
 
@@ -355,14 +361,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--first-seed", type=int, default=200_000, help="env seed of the first episode")
     parser.add_argument("--smoke", action="store_true", help="one 20-step episode per checkpoint")
     parser.add_argument("--out", type=Path, default=None)
-    parser.add_argument(
-        "--earlier-results",
-        nargs="+",
-        type=Path,
-        default=[],
-        help="results JSON files of this script that stand in for runs the work dir does not hold (their "
-        "checkpoints gone), rolled out with the same --step, --episodes, --episode-length, --first-seed and "
-        "--batch-size: such a run is taken from the first file that has it",
+    add_earlier_results_argument(
+        parser, "rolled out with the same --step, --episodes, --episode-length, --first-seed and --batch-size"
     )
 
     def parse(arguments: list[str] | None) -> argparse.Namespace:

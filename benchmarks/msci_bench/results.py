@@ -3,6 +3,7 @@ beside it, and PNG plots."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -36,6 +37,20 @@ def header_lines(title: str, smoke: bool, command: str, budget: list[str]) -> li
         *[f"- {line}" for line in budget],
         "",
     ]
+
+
+def add_earlier_results_argument(parser: argparse.ArgumentParser, same: str) -> None:
+    """--earlier-results: a runner's own results JSON files standing in for runs whose work dir is gone, taken
+    when they were made the ``same`` way."""
+    parser.add_argument(
+        "--earlier-results",
+        nargs="+",
+        type=Path,
+        default=[],
+        help="results JSON files of this script that stand in for runs the work dir does not hold (their "
+        f"checkpoints gone), {same}: such a run is taken, neither trained nor run again, from the first file "
+        "that has it",
+    )
 
 
 def earlier_results_line(paths: Sequence[Path], seeds: Mapping[str, Sequence[int]]) -> list[str]:
