@@ -326,12 +326,18 @@ def earlier_episodes(
                     or int(seed) in found.get(method, {})
                 ):
                     continue
-                if not all(e.keys() == EPISODE_KEYS for e in episodes):
+                if not is_current(episodes):
                     raise SystemExit(
                         f"--earlier-results {path}: {method} seed {seed}'s episodes are an earlier version's"
                     )
                 found.setdefault(method, {})[int(seed)] = episodes
     return found
+
+
+def is_current(episodes: list[dict]) -> bool:
+    """Whether stored episodes hold this version's per-episode numbers (an earlier version's are rolled out again
+    or refused)."""
+    return all(e.keys() == EPISODE_KEYS for e in episodes)
 
 
 def rollout_settings(args: argparse.Namespace) -> dict:
@@ -391,7 +397,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 cached = json.loads(done.read_text()) if done.is_file() else []
                 # An earlier version's file (other per-episode numbers) is rolled out again.
-                if cached and all(e.keys() == EPISODE_KEYS for e in cached):
+                if cached and is_current(cached):
                     episodes = cached
                     bar.update(len(batches))
                 else:
