@@ -129,7 +129,8 @@ CONSTANT_LR = (
 # The touch suite's settings (results/side_by_side_tactile_place_touch): learning rate 1e-4, at which the camera's
 # ResNet-18 trained from scratch keeps image-dependent features (5e-4 collapses them,
 # results/vision_sensitivity/vision_sensitivity_lr.md); one observation step and 4 actions of each chunk; the
-# finger pads' 16 x 16 force maps upsampled to 32 x 32 (a quarter of the default 64's ResNet cost).
+# finger pads' 16 x 16 force maps upsampled to 32 x 32 (a quarter of the default 64's ResNet cost); the trunks'
+# gradients centred over the batch, without which the camera's trunk collapses in most seeds (findings 2026-12-24).
 TOUCH_TRAIN_ARGS = (
     *(
         arg
@@ -140,6 +141,7 @@ TOUCH_TRAIN_ARGS = (
     "--policy.n_obs_steps=1",
     "--policy.n_action_steps=4",
     "--policy.tactile_min_size=32",
+    "--policy.center_trunk_gradients=true",
 )
 VARIANTS = {
     "demo": Variant((), "make demo's settings"),

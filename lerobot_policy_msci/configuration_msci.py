@@ -78,6 +78,10 @@ class MsciConfig(PreTrainedConfig):
         tactile_min_size: Tactile images whose shorter side is below this (a 3x16x16 force map) are
             upsampled bilinearly to it before their ResNet-18, which divides the size by 32; larger ones
             (GelSight frames) are used as they are.
+        center_trunk_gradients: While training, remove the batch mean from the gradient that reaches the
+            ResNet-18 trunks (every modality; the forward pass is unchanged). Without it, early training
+            can make a trunk map every image to the same features, from which it rarely recovers; see
+            docs/findings.md. Needs batches of more than one observation.
         obs_token_dim: Width of the observation tokens and of the fusion transformer.
         fusion_num_layers: Layers of the transformer that fuses state and image tokens.
         fusion_num_heads: Attention heads of the fusion transformer.
@@ -206,6 +210,7 @@ class MsciConfig(PreTrainedConfig):
     spatial_softmax_num_keypoints: int = 32
     tactile_feature_keys: list[str] | None = None
     tactile_min_size: int = 64
+    center_trunk_gradients: bool = False
     excluded_observation_features: list[str] = field(default_factory=list)
     obs_token_dim: int = 256
     fusion_num_layers: int = 2

@@ -42,6 +42,12 @@ class SpatialSoftmax(nn.Module):
         return (attention @ grid).reshape(b, 2 * k)
 
 
+def center_batch_gradient(x: Tensor) -> Tensor:
+    """``x`` unchanged in the forward pass; in the backward pass its gradient less the gradient's mean over
+    the batch (dim 0), so that what flows further back only tells the batch's items apart."""
+    return x - (x - x.detach()).mean(dim=0, keepdim=True)
+
+
 def make_resnet18_trunk(use_group_norm: bool, pretrained_weights_path: str | None) -> nn.Module:
     """ResNet-18 without its pooling and classifier: (B, 3, H, W) -> (B, 512, H/32, W/32)."""
     if use_group_norm and pretrained_weights_path:
@@ -64,6 +70,12 @@ class ImageEncoder(nn.Module):
     An optional crop (random while training, centred at inference) is applied first. Images whose
     shorter side is below ``min_size`` (a 16x16 simulated force map) are first upsampled bilinearly to
     it, so that the feature map keeps a few cells for the keypoints instead of collapsing to one.
+
+    With ``center_trunk_gradients`` the trunk's features pass through ``center_batch_gradient`` while
+    training: the part of the gradient that is the same for every image (early on, the loss mostly wants
+    one shift of the conditioning for all observations) is left to the layers after the trunk. Adam
+    otherwise moves every trunk weight along it, and the trunk learns to map every image to the same
+    features.
     """
 
     def __init__(
@@ -76,9 +88,11 @@ class ImageEncoder(nn.Module):
         crop_shape: tuple[int, int] | None,
         crop_is_random: bool,
         min_size: int = 0,
+        center_trunk_gradients: bool = False,
     ):
         super().__init__()
         self.in_channels = in_channels
+        self.center_trunk_gradients = center_trunk_gradients
         self.trunk = make_resnet18_trunk(use_group_norm, pretrained_weights_path)
         if in_channels != 3:
             # ResNet's stem expects RGB; other channel counts (for example a 3-channel force map
@@ -108,6 +122,8 @@ class ImageEncoder(nn.Module):
     def forward(self, images: Tensor) -> Tensor:
         """(N, C, H, W) -> (N, token_dim)."""
         features = self.trunk(self.trunk_input(images))
+        if self.center_trunk_gradients and features.requires_grad:
+            features = center_batch_gradient(features)
         return self.out(torch.cat([self.keypoints(features), features.mean(dim=(2, 3))], dim=-1))
 
 
@@ -121,6 +137,7 @@ class ObservationEncoder(nn.Module):
         crop_shape: applied to the "vision" modality only (a camera crop does not fit a tactile map).
         tactile_min_size: images of the "tactile" modality with a shorter side below this are upsampled
             to it before their ResNet-18 (see ``ImageEncoder``); GelSight-sized frames are left as they are.
+        center_trunk_gradients: see ``ImageEncoder``.
     """
 
     def __init__(
@@ -139,6 +156,7 @@ class ObservationEncoder(nn.Module):
         crop_is_random: bool = True,
         dropout: float = 0.0,
         tactile_min_size: int = 64,
+        center_trunk_gradients: bool = False,
     ):
         super().__init__()
         if not state_dims and not image_shapes:
@@ -191,6 +209,7 @@ class ObservationEncoder(nn.Module):
                     crop_shape if modality == "vision" else None,
                     crop_is_random,
                     tactile_min_size if modality == "tactile" else 0,
+                    center_trunk_gradients,
                 )
                 for modality in modalities
             }

@@ -491,6 +491,7 @@ class MsciModel(nn.Module):
             crop_is_random=config.crop_is_random,
             dropout=config.dropout,
             tactile_min_size=config.tactile_min_size,
+            center_trunk_gradients=config.center_trunk_gradients,
         )
         self.velocity = UDiT1d(
             action_dim,

@@ -911,6 +911,7 @@ def test_learning_curve_smoke_on_tactile_place_with_and_without_touch(tmp_path, 
     for config in configs.values():
         assert config["input_features"][TACTILE_PLACE_FRONT_FEATURE]["shape"] == [3, 32, 32]
         assert (config["optimizer_lr"], config["n_obs_steps"], config["tactile_min_size"]) == (1e-4, 1, 32)
+        assert config["center_trunk_gradients"]
     result = json.loads(
         (work / "eval" / "touch_vision_only" / "seed0" / "000004" / "eval_result.json").read_text()
     )

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from lerobot_policy_msci.encoders import ImageEncoder, ObservationEncoder
+from lerobot_policy_msci.encoders import ImageEncoder, ObservationEncoder, center_batch_gradient
 from lerobot_policy_msci.udit1d import UDiT1d, apply_rotary, rotary_tables
 
 
@@ -175,6 +175,33 @@ def test_small_tactile_maps_are_upsampled_so_keypoints_see_where_the_contact_is(
     gelsight.keypoints.register_forward_pre_hook(lambda module, args: sizes.append(tuple(args[0].shape[-2:])))
     gelsight(torch.rand(1, 3, 96, 128))
     assert sizes == [(3, 4)]  # large frames are not resized
+
+
+def test_center_batch_gradient_keeps_values_and_removes_the_gradients_batch_mean():
+    x = torch.randn(4, 3, requires_grad=True)
+    weights = torch.randn(4, 3)
+    y = center_batch_gradient(x)
+    assert torch.equal(y, x)
+    (y * weights).sum().backward()
+    assert torch.allclose(x.grad, weights - weights.mean(dim=0, keepdim=True))
+
+
+@pytest.mark.parametrize("centered", [False, True])
+def test_image_encoder_centres_only_the_trunks_gradient_when_asked(centered):
+    torch.manual_seed(0)
+    encoder = ImageEncoder(3, 16, 4, True, None, None, True, center_trunk_gradients=centered)
+    trunk_outputs = []
+
+    def keep_output(module, args, out):
+        out.retain_grad()
+        trunk_outputs.append(out)
+
+    encoder.trunk.register_forward_hook(keep_output)
+    tokens = encoder(torch.rand(5, 3, 32, 32))
+    (tokens * torch.randn(16)).sum().backward()
+    batch_mean_of_grad = trunk_outputs[0].grad.mean(dim=0).abs().max()
+    assert (batch_mean_of_grad < 1e-7) == centered
+    assert encoder.out[0].weight.grad.abs().max() > 0
 
 
 def test_udit_with_several_actions_per_token_groups_consecutive_actions():
