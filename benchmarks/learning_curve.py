@@ -570,6 +570,13 @@ def earlier_points(
             ]
             if differ:
                 raise SystemExit(f"--earlier-results {path}: {name}'s budget differs: " + "; ".join(differ))
+            recorded_args = earlier.get("train_args", {}).get(name)
+            if recorded_args != variant_train_args(name):
+                raise SystemExit(
+                    f"--earlier-results {path}: {name} was trained with other settings: "
+                    f"{recorded_args or 'none recorded (a file from before they were kept)'} there, "
+                    f"{variant_train_args(name)} here"
+                )
             for label, step, row in rows:
                 scored_with = next(arg for arg in row["command"] if arg.startswith("--seed="))
                 if scored_with != f"--seed={eval_seed + seed}":
@@ -580,6 +587,11 @@ def earlier_points(
                 result = {key: value for key, value in row.items() if key not in ("seed", "minutes")}
                 found.setdefault((label, seed), []).append((step, row["minutes"], result))
     return found
+
+
+def variant_train_args(name: str) -> list[str]:
+    """The lerobot-train settings of a variant (its base's and its own), as results files record them."""
+    return [*VARIANTS[name].base, *VARIANTS[name].train_args]
 
 
 def base_settings(task: str | None) -> tuple[tuple[str, ...], str]:
@@ -1189,7 +1201,9 @@ def write_report(
         ylim=(0, 1),
     )
     lines += ["", f"Plots: `{stem.name}_vs_minutes.png`, `{stem.name}_vs_steps.png`."]
-    write_results(args.out, lines, {"budgets": {name: vars(b) for name, b in budgets.items()}, "points": raw})
+    raw_budgets = {name: vars(b) for name, b in budgets.items()}
+    train_args = {name: variant_train_args(name) for name in budgets}
+    write_results(args.out, lines, {"budgets": raw_budgets, "train_args": train_args, "points": raw})
 
 
 if __name__ == "__main__":

@@ -684,6 +684,13 @@ def test_learning_curve_smoke_trains_resumes_and_scores_average_and_online_weigh
         learning_curve.main([*again, "--earlier-results", str(first), "--train-minutes", "60"])
     with pytest.raises(SystemExit, match="scored with lerobot-eval --seed=200000, not --seed=7"):
         learning_curve.main([*again, "--earlier-results", str(first), "--eval-seed", "7"])
+    # Runs trained with other settings (a variant's, or the base settings since changed) are refused.
+    other_settings = tmp_path / "other_settings.json"
+    recorded = json.loads(first.read_text())
+    recorded["train_args"]["fast_ema"] = recorded["train_args"]["fast_ema"][:-1]
+    other_settings.write_text(json.dumps(recorded))
+    with pytest.raises(SystemExit, match="fast_ema was trained with other settings"):
+        learning_curve.main([*again, "--earlier-results", str(other_settings)])
     # A run in neither is reported as not trained (unfinished at step 0).
     assert learning_curve.main([*again, "--earlier-results", str(first), "--seeds", "0", "1"]) == 0
     assert "fast_ema seed 1 to step 0 of 4" in merged.read_text()
@@ -877,7 +884,7 @@ def test_make_demo_trains_with_the_learning_curve_variants_that_measure_it(tmp_p
     }
 
 
-def test_learning_curve_smoke_on_tactile_place_with_and_without_touch(tmp_path, capsys):
+def test_learning_curve_smoke_on_tactile_place_with_and_without_touch(tmp_path, capsys, monkeypatch):
     """The touch issue's curves: tactile-place demos at the camera size asked for, one run with the finger pads
     and one without, scored by lerobot-eval on the env type at that size; then their stages at a step of
     the curve. Touch variants are refused on the state tasks and the state variants on tactile place."""
@@ -964,6 +971,27 @@ def test_learning_curve_smoke_on_tactile_place_with_and_without_touch(tmp_path, 
     with pytest.raises(SystemExit):
         training_throughput.main([*throughput, "--settings", "demo"])
     assert "--task tactile_place has ['vision + tactile', 'vision only']" in capsys.readouterr().err
+    # And the trunk-collapse probe, with and without centred trunk gradients.
+    import trunk_collapse
+
+    collapse_out = tmp_path / "collapse.md"
+    collapse = ["--smoke", "--work-dir", str(work), "--threads", "1", "--out", str(collapse_out)]
+    assert trunk_collapse.main(collapse) == 0
+    collapse_text = collapse_out.read_text()
+    for centred in (False, True):
+        assert f"| touch_vision_tactile | {centred} | 0 | observation.images.tactile_left | " in collapse_text
+        assert f"| touch_vision_only | {centred} | 0 | {TACTILE_PLACE_FRONT_FEATURE} | " in collapse_text
+    assert "--policy.center_trunk_gradients=false" in collapse_text
+    assert collapse_out.with_name("collapse_front.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    runs = json.loads(collapse_out.with_suffix(".json").read_text())["runs"]
+    assert [point["step"] for point in next(iter(runs.values()))["points"]] == [0, 2, 4]
+    # Finished runs are reused, not trained again.
+    monkeypatch.setattr(
+        trunk_collapse, "probe_run", lambda *args: pytest.fail("a finished run was trained again")
+    )
+    assert trunk_collapse.main(collapse) == 0
+    with pytest.raises(SystemExit, match="one_obs is for the state tasks, the demos for tactile_place"):
+        trunk_collapse.main([*collapse, "--variants", "touch_vision_only", "one_obs"])
 
 
 def test_learning_curve_stops_at_the_first_failed_training(tmp_path, monkeypatch):
