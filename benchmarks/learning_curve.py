@@ -130,7 +130,8 @@ CONSTANT_LR = (
 # ResNet-18 trained from scratch keeps image-dependent features (5e-4 collapses them,
 # results/vision_sensitivity/vision_sensitivity_lr.md); one observation step and 4 actions of each chunk; the
 # finger pads' 16 x 16 force maps upsampled to 32 x 32 (a quarter of the default 64's ResNet cost); the trunks'
-# gradients centred over the batch, without which the camera's trunk collapses in most seeds (findings 2026-12-24).
+# gradients centred over the batch, without which the camera's trunk collapses in most seeds (findings 2026-12-24;
+# the default since, named here so that the runs trained before it became one keep their command).
 TOUCH_TRAIN_ARGS = (
     *(
         arg

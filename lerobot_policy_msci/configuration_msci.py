@@ -210,7 +210,7 @@ class MsciConfig(PreTrainedConfig):
     spatial_softmax_num_keypoints: int = 32
     tactile_feature_keys: list[str] | None = None
     tactile_min_size: int = 64
-    center_trunk_gradients: bool = False
+    center_trunk_gradients: bool = True
     excluded_observation_features: list[str] = field(default_factory=list)
     obs_token_dim: int = 256
     fusion_num_layers: int = 2

@@ -88,7 +88,7 @@ class ImageEncoder(nn.Module):
         crop_shape: tuple[int, int] | None,
         crop_is_random: bool,
         min_size: int = 0,
-        center_trunk_gradients: bool = False,
+        center_trunk_gradients: bool = True,
     ):
         super().__init__()
         self.in_channels = in_channels
@@ -156,7 +156,7 @@ class ObservationEncoder(nn.Module):
         crop_is_random: bool = True,
         dropout: float = 0.0,
         tactile_min_size: int = 64,
-        center_trunk_gradients: bool = False,
+        center_trunk_gradients: bool = True,
     ):
         super().__init__()
         if not state_dims and not image_shapes:
