@@ -8,7 +8,7 @@ spread of that feature's encoder output token over ``--frames`` fixed demo frame
 frames, mean over the token's units, in eval mode). A run whose last spread is below ``COLLAPSED`` times its
 step-0 spread (the fresh initialisation, the same for both settings) has collapsed.
 
-    python benchmarks/trunk_collapse.py --work-dir /tmp/msci_work/touch64 --seeds 0 1 2
+    python benchmarks/trunk_collapse.py --work-dir /tmp/msci_work/touchc --seeds 0 1 2
     python benchmarks/trunk_collapse.py --smoke --work-dir W   # W: a learning_curve work dir, as the tests make
 
 Finished runs are kept in ``<work-dir>/trunk_collapse/`` and reused by a rerun with the same budget. Writes
@@ -144,11 +144,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--variants", nargs="+", default=["touch_vision_tactile", "touch_vision_only"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--steps", type=int, default=600, help="steps trained and probed")
+    parser.add_argument("--steps", type=int, default=250, help="steps trained and probed")
     parser.add_argument(
         "--run-steps", type=int, default=6000, help="the length of the run whose start is probed"
     )
-    parser.add_argument("--every", type=int, default=100)
+    parser.add_argument("--every", type=int, default=50)
     parser.add_argument("--batch-size", type=int, default=16)
     parser.add_argument("--frames", type=int, default=64, help="demo frames the spread is taken over")
     parser.add_argument("--threads", type=int, default=2)
