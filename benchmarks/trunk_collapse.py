@@ -215,6 +215,7 @@ def write_report(args, out: Path, runs: dict, command: str) -> None:
     features = sorted({key for run in runs.values() for key in run["points"][0]["spread"]})
     if not features:
         raise SystemExit(f"the variants {args.variants} have no image inputs on these demos")
+    out.parent.mkdir(parents=True, exist_ok=True)  # the plots are written before the results file
     lines = header_lines(
         "Image encoders' token spread over the first training steps, with and without centred trunk gradients",
         args.smoke,

@@ -974,7 +974,7 @@ def test_learning_curve_smoke_on_tactile_place_with_and_without_touch(tmp_path, 
     # And the trunk-collapse probe, with and without centred trunk gradients.
     import trunk_collapse
 
-    collapse_out = tmp_path / "collapse.md"
+    collapse_out = tmp_path / "collapse" / "collapse.md"  # a folder that does not exist yet
     collapse = ["--smoke", "--work-dir", str(work), "--threads", "1", "--out", str(collapse_out)]
     assert trunk_collapse.main(collapse) == 0
     collapse_text = collapse_out.read_text()
