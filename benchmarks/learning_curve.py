@@ -92,6 +92,10 @@ class Variant:
     def is_msci(self) -> bool:
         return policy_config(self.base).type == "msci"
 
+    def fits(self, task: str) -> bool:
+        """Whether the variant's inputs are the task's: tactile place's images, or the state tasks' states."""
+        return (self.task == TACTILE_TASK) == (task == TACTILE_TASK)
+
     @property
     def arguments(self) -> str:
         """The variant's lerobot-train arguments as the results files show them: those added to its task's
@@ -885,7 +889,7 @@ def main(argv: list[str] | None = None) -> int:
             )
     for name in args.variants:
         fits = VARIANTS[name].task
-        if (fits == TACTILE_TASK) != (args.task == TACTILE_TASK):
+        if not VARIANTS[name].fits(args.task):
             parser.error(
                 f"--variants {name}: its inputs are for {fits or 'the state tasks (kitchen, pusht)'}, not "
                 f"--task {args.task}"

@@ -23,20 +23,17 @@ import sys
 import tempfile
 from pathlib import Path
 
-import draccus
 import numpy as np
 import torch
-from learning_curve import VARIANTS
-from lerobot.configs.train import TrainPipelineConfig
+from learning_curve import VARIANTS, variant_train_args
 from lerobot.datasets.factory import make_train_eval_datasets
 from lerobot.optim.factory import make_optimizer_and_scheduler
 from lerobot.policies import make_policy, make_pre_post_processors
 from lerobot.utils.collate import lerobot_collate_fn
 from lerobot.utils.random_utils import set_seed
+from msci_bench.overrides import train_config
 from msci_bench.results import command_line, header_lines, line_chart, write_results
 from tqdm import tqdm
-
-import lerobot_policy_msci  # noqa: F401  (registers the msci policy type with draccus)
 
 RESULTS = Path(__file__).parent / "results" / "trunk_collapse"
 COLLAPSED = 0.25
@@ -45,11 +42,10 @@ CENTRE_FLAG = "--policy.center_trunk_gradients="
 
 def train_args(variant: str, centred: bool, demos: Path, repo_id: str, budget: dict, seed: int, out: Path):
     """lerobot-train's arguments for the run: the variant's, with the centring set either way."""
-    settings = VARIANTS[variant]
     return [
         f"--dataset.repo_id={repo_id}",
         f"--dataset.root={demos}",
-        *(arg for arg in (*settings.base, *settings.train_args) if not arg.startswith(CENTRE_FLAG)),
+        *(arg for arg in variant_train_args(variant) if not arg.startswith(CENTRE_FLAG)),
         f"{CENTRE_FLAG}{str(centred).lower()}",
         f"--policy.consistency_schedule_steps={budget['run_steps']}",
         "--policy.push_to_hub=false",
@@ -90,7 +86,7 @@ def token_spreads(policy, probe: dict[str, torch.Tensor]) -> dict[str, float]:
 
 def probe_run(args_list: list[str], steps: int, every: int, frames: int, desc: str) -> dict:
     """Train ``steps`` steps; the token spreads at step 0 and every ``every`` steps, and the mean loss between."""
-    cfg = draccus.parse(TrainPipelineConfig, args=args_list)
+    cfg = train_config(args_list)
     cfg.validate()
     set_seed(cfg.seed)
     dataset, _ = make_train_eval_datasets(cfg)
@@ -174,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"--variants: {name} is not an msci policy, which center_trunk_gradients belongs to"
             )
         variant_task = VARIANTS[name].task
-        if variant_task not in (None, task) or (variant_task is None and task == "tactile_place"):
+        if not VARIANTS[name].fits(task):
             raise SystemExit(
                 f"--variants: {name} is for {variant_task or 'the state tasks'}, the demos for {task}"
             )
