@@ -1,14 +1,14 @@
 """How far learned tactile-place policies get: for every checkpoint of a side-by-side work dir (each method
 and seed of the touch suite), roll out msci_tactile_place episodes and count the stages each reached:
 both pads on the box, the box held 2 cm above the table, the box resting within 10 mm and within 5 mm (the success
-tolerance) of a target's centre, and success; plus the final placement error of the episodes that lifted
-the box, and how far from the box the hand was when it first came down to the box's height (the reach
-error: a policy that has not learnt to find the box in the camera image misses it there). `lerobot-eval`
-reports success alone, which cannot tell "never grasps the box" from "puts it down a few mm off", and only
-the second is what touch can fix. The offset carried over says whether a policy makes up for where the box
-sits in its grasp, which only touch shows well: the (robust) slope of the box's final x error on its x
-offset in the hand (1: placed as if centred; 0: made up for). The scripted expert's episodes on the same
-env seeds are the reference row (it reads the box's pose from the simulator).
+tolerance) of a target's centre, and success; plus the placement error of the episodes that lifted the box
+(where it ended, and where it was first put down), and how far from the box the hand was when it first came
+down to the box's height (the reach error: a policy that has not learnt to find the box in the camera image
+misses it there). `lerobot-eval` reports success alone, which cannot tell "never grasps the box" from "puts it
+down a few mm off", and only the second is what touch can fix. The offset carried over says whether a policy
+makes up for where the box sits in its grasp, which only touch shows well: the (robust) slope of the box's x
+error when first put down on its x offset in the hand (1: placed as if centred; 0: made up for). The scripted
+expert's episodes on the same env seeds are the reference row (it reads the box's pose from the simulator).
 
     python benchmarks/tactile_place_stages.py --work-dir outputs/side_by_side/tactile_place --episodes 20
     python benchmarks/tactile_place_stages.py --work-dir <smoke work dir> --smoke    # 1 short episode each
@@ -66,6 +66,8 @@ EPISODE_KEYS = frozenset(
         "released",
         "in_hand_x_mm",
         "final_error_x_mm",
+        "put_down_error_mm",
+        "put_down_error_x_mm",
     }
 )
 EXPERT_ROW = "scripted expert (privileged)"
@@ -80,14 +82,18 @@ class EpisodeStages:
     nearest target where the episode ended (max over x and y, as the success test measures it); the
     hand's |x|, |y| distance from the box the first time the hand's centre came down to the box's top; and
     what touch can tell: the box's offset along the fingers (x) in the hand when it was first lifted, beside
-    its signed x error from the nearest target where the episode ended. Placing as if the box were centred
-    in the grasp leaves that offset in the x error (slope 1); making up for it removes it (slope 0)."""
+    its error and signed x error from the nearest target when it was first put down after that. Placing as if
+    the box were centred in the grasp leaves that offset in the x error (slope 1); making up for it removes it
+    (slope 0). The put-down's error, not the final one: only success ends an episode, and after a near miss a
+    policy may move the box again, outside its demos (they end at the success)."""
 
     def __init__(self):
         self.reached = dict.fromkeys(STAGES, False)
         self.released = False
         self.final_error_m = float("nan")
         self.final_error_x_m = float("nan")
+        # The error and the signed x error where the box was first put down.
+        self.put_down_errors_m: tuple[float, float] | None = None
         self.in_hand_x_m: float | None = None
         self.reach_error_m: np.ndarray | None = None
         self.done = False
@@ -112,6 +118,8 @@ class EpisodeStages:
         error = self.final_error_m = float(errors[nearest])
         self.final_error_x_m = float(position[0] - env.targets[nearest][0])
         put_down = reached["lifted"] and not any(touching) and abs(bottom) < 0.003
+        if put_down and not self.released:
+            self.put_down_errors_m = (error, self.final_error_x_m)
         self.released |= bool(put_down)
         reached["within_10mm"] |= bool(put_down and error <= NEAR_M)
         reached["within_5mm"] |= bool(put_down and error <= env.success_tolerance)
@@ -121,6 +129,7 @@ class EpisodeStages:
     def as_dict(self) -> dict:
         reach = [None, None] if self.reach_error_m is None else [float(1000 * e) for e in self.reach_error_m]
         in_hand = None if self.in_hand_x_m is None else 1000 * self.in_hand_x_m
+        put_down = self.put_down_errors_m
         return {
             **self.reached,
             "final_error_mm": 1000 * self.final_error_m,
@@ -129,6 +138,8 @@ class EpisodeStages:
             "released": self.released,
             "in_hand_x_mm": in_hand,
             "final_error_x_mm": 1000 * self.final_error_x_m,
+            "put_down_error_mm": None if put_down is None else 1000 * put_down[0],
+            "put_down_error_x_mm": None if put_down is None else 1000 * put_down[1],
         }
 
 
@@ -138,12 +149,12 @@ def put_down_episodes(episodes: list[dict]) -> list[dict]:
 
 
 def offset_carry_over(episodes: list[dict]) -> tuple[float, float, int] | None:
-    """Theil-Sen slope (the median of the pairwise slopes) and Spearman correlation of the final x error on
-    the in-hand x offset, over the episodes that lifted the box and put it down, and their number; None for
-    fewer than 3 or no spread in offset. Robust, because a flung box can land metres away."""
+    """Theil-Sen slope (the median of the pairwise slopes) and Spearman correlation of the x error at the first
+    put-down on the in-hand x offset, over the episodes that lifted the box and put it down, and their number;
+    None for fewer than 3 or no spread in offset. Robust, because a flung box can land metres away."""
     put_down = put_down_episodes(episodes)
     offsets = np.array([e["in_hand_x_mm"] for e in put_down])
-    errors = np.array([e["final_error_x_mm"] for e in put_down])
+    errors = np.array([e["put_down_error_x_mm"] for e in put_down])
     if len(put_down) < 3 or offsets.std() == 0:
         return None
     i, j = np.triu_indices(len(put_down), k=1)
@@ -418,9 +429,16 @@ def main(argv: list[str] | None = None) -> int:
     for method, by_seed in raw.items():
         per_seed = {stage: [rate(eps, stage) for eps in by_seed.values()] for stage in STAGES}
         plotted[method] = {stage: statistics.fmean(values) for stage, values in per_seed.items()}
-        lifted_errors = [e["final_error_mm"] for eps in by_seed.values() for e in eps if e["lifted"]]
+        episodes = [e for eps in by_seed.values() for e in eps]
+        lifted_errors = [e["final_error_mm"] for e in episodes if e["lifted"]]
         median_error = f"{statistics.median(lifted_errors):.1f}" if lifted_errors else "n/a (none lifted)"
-        came_down = [e for eps in by_seed.values() for e in eps if e["reach_error_x_mm"] is not None]
+        put_down_errors = [e["put_down_error_mm"] for e in put_down_episodes(episodes)]
+        median_put_down = (
+            f"{statistics.median(put_down_errors):.1f} ({len(put_down_errors)})"
+            if put_down_errors
+            else "n/a (none put down)"
+        )
+        came_down = [e for e in episodes if e["reach_error_x_mm"] is not None]
         reach = (
             (
                 " / ".join(
@@ -432,7 +450,7 @@ def main(argv: list[str] | None = None) -> int:
             if came_down
             else "n/a (never came down)"
         )
-        carry = offset_carry_over([e for eps in by_seed.values() for e in eps])
+        carry = offset_carry_over(episodes)
         carry_cell = (
             "n/a (under 3 put down)" if carry is None else f"{carry[0]:.2f}, {carry[1]:.2f} ({carry[2]})"
         )
@@ -441,7 +459,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(
             f"| {method} | {seeds_cell} | "
             + " | ".join(cells)
-            + f" | {median_error} | {reach} | {carry_cell} |"
+            + f" | {median_error} | {median_put_down} | {reach} | {carry_cell} |"
         )
     out = args.out or RESULTS / "tactile_place_stages" / (
         "tactile_place_stages" + ("_smoke" if args.smoke else "") + ".md"
@@ -469,20 +487,23 @@ def main(argv: list[str] | None = None) -> int:
         "Rate of episodes that reached each stage, one value per training seed (in seed order). Lifted: the",
         f"box held between both pads with its bottom {LIFT_M * 100:.0f} cm above the table. Within 10 / 5 mm: after",
         "lifting, the box rested released with its centre that close to a target's (max over x and y). The placement",
-        "error column is the median final error over all seeds' episodes that lifted the box. Reach error: the",
+        "error columns: the median final error over all seeds' episodes that lifted the box, and the median error",
+        "when first put down after lifting (their number in brackets; only success ends an episode, so a policy",
+        "may move the box again after a near miss). Reach error: the",
         "hand's |x| and |y| distance from the box when its centre first came down to the box's top, median over",
         "the episodes that came down (their number in brackets); the expert grasps at a random offset of up to",
         "+-12 mm along x on purpose, and the box's half-width along y is 12-20 mm. Offset carried over: what",
         "touch can tell. Over the episodes that lifted the box and put it down (their number in brackets), the",
-        "Theil-Sen slope and the Spearman correlation of the box's final signed x error from the nearest target",
-        "on its x offset in the hand when first lifted: 1 places as if the box were centred in the grasp, 0",
+        "Theil-Sen slope and the Spearman correlation of the box's signed x error from the nearest target when",
+        "first put down on its x offset in the hand when first lifted: 1 places as if the box were centred in the grasp, 0",
         "makes up for the offset, as the privileged expert does.",
         "",
         "| method | seeds | "
         + " | ".join(STAGES)
-        + " | final error when lifted, median (mm) | reach error x / y, median (mm)"
+        + " | final error when lifted, median (mm) | error when put down, median (mm) (n)"
+        " | reach error x / y, median (mm)"
         " | offset carried over: slope, r (n) |",
-        "|---|---|" + "---|" * (len(STAGES) + 3),
+        "|---|---|" + "---|" * (len(STAGES) + 4),
         *rows,
         "",
         *touch_lines(raw),

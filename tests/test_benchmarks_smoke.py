@@ -299,11 +299,14 @@ def test_tactile_place_stages_of_expert_episodes(senses_in_hand_offset):
     if senses_in_hand_offset:
         assert got["within_10mm"] and got["within_5mm"] and got["success"] and got["final_error_mm"] < 1
         assert abs(got["final_error_x_mm"]) < 1
+        # Success ends the episode where the box was put down.
+        assert got["put_down_error_x_mm"] == pytest.approx(got["final_error_x_mm"], abs=0.5)
     else:
         assert not (got["within_5mm"] or got["success"]) and got["final_error_mm"] > 10
         assert got["released"]
         # Placed as if centred: the box ends off the target by its offset in the hand.
         assert got["final_error_x_mm"] == pytest.approx(got["in_hand_x_mm"], abs=2)
+        assert got["put_down_error_x_mm"] == pytest.approx(got["in_hand_x_mm"], abs=2)
     assert abs(got["in_hand_x_mm"]) > 10
     env.reset(seed=1)
     idle = EpisodeStages()
@@ -318,7 +321,7 @@ def test_offset_carry_over_is_the_slope_of_the_x_error_on_the_in_hand_offset():
     from tactile_place_stages import offset_carry_over
 
     def episode(offset, error, released=True):
-        return {"released": released, "in_hand_x_mm": offset, "final_error_x_mm": error}
+        return {"released": released, "in_hand_x_mm": offset, "put_down_error_x_mm": error}
 
     centred = [episode(o, o + 0.5) for o in (-10, -4, 3, 9)]
     slope, r, n = offset_carry_over(
