@@ -352,7 +352,7 @@ def test_touch_verdict_needs_more_successes_and_a_lower_offset_slope():
                 "lifted": i < lifted,
                 "released": True,
                 "in_hand_x_mm": float(o),
-                "final_error_x_mm": float(carried * o + rng.normal(0, 1)),
+                "put_down_error_x_mm": float(carried * o + rng.normal(0, 1)),
             }
             for i, o in enumerate(offsets)
         ]
