@@ -116,10 +116,10 @@ class EpisodeStages:
         errors = np.abs(env.targets - position[:2]).max(axis=1)
         nearest = int(errors.argmin())
         error = self.final_error_m = float(errors[nearest])
-        self.final_error_x_m = float(position[0] - env.targets[nearest][0])
+        error_x = self.final_error_x_m = float(position[0] - env.targets[nearest][0])
         put_down = reached["lifted"] and not any(touching) and abs(bottom) < 0.003
         if put_down and not self.released:
-            self.put_down_errors_m = (error, self.final_error_x_m)
+            self.put_down_errors_m = (error, error_x)
         self.released |= bool(put_down)
         reached["within_10mm"] |= bool(put_down and error <= NEAR_M)
         reached["within_5mm"] |= bool(put_down and error <= env.success_tolerance)
@@ -495,8 +495,8 @@ def main(argv: list[str] | None = None) -> int:
         "+-12 mm along x on purpose, and the box's half-width along y is 12-20 mm. Offset carried over: what",
         "touch can tell. Over the episodes that lifted the box and put it down (their number in brackets), the",
         "Theil-Sen slope and the Spearman correlation of the box's signed x error from the nearest target when",
-        "first put down on its x offset in the hand when first lifted: 1 places as if the box were centred in the grasp, 0",
-        "makes up for the offset, as the privileged expert does.",
+        "first put down on its x offset in the hand when first lifted: 1 places as if the box were centred in the",
+        "grasp, 0 makes up for the offset, as the privileged expert does.",
         "",
         "| method | seeds | "
         + " | ".join(STAGES)
