@@ -42,7 +42,7 @@ from msci_bench.results import (
     header_lines,
     write_results,
 )
-from msci_bench.stats import SIGNIFICANCE, one_sided_fisher_p
+from msci_bench.stats import SIGNIFICANCE, one_sided_fisher_p, theil_sen_slope
 from tqdm import tqdm
 
 from lerobot_policy_msci import MsciPolicy
@@ -157,9 +157,7 @@ def offset_carry_over(episodes: list[dict]) -> tuple[float, float, int] | None:
     errors = np.array([e["put_down_error_x_mm"] for e in put_down])
     if len(put_down) < 3 or offsets.std() == 0:
         return None
-    i, j = np.triu_indices(len(put_down), k=1)
-    apart = offsets[i] != offsets[j]
-    slope = float(np.median((errors[j] - errors[i])[apart] / (offsets[j] - offsets[i])[apart]))
+    slope = theil_sen_slope(offsets, errors)
     ranks = [np.argsort(np.argsort(values)) for values in (offsets, errors)]
     return slope, float(np.corrcoef(*ranks)[0, 1]), len(put_down)
 

@@ -337,6 +337,51 @@ def test_offset_carry_over_is_the_slope_of_the_x_error_on_the_in_hand_offset():
     assert offset_carry_over([episode(3, e) for e in (1, 2, 3)]) is None
 
 
+def test_theil_sen_slope_is_the_median_pairwise_slope_and_ignores_an_outlier():
+    x = [-10, -4, 0, 3, 9]
+    assert stats.theil_sen_slope(x, [2 * v + 1 for v in x]) == pytest.approx(2.0)
+    assert stats.theil_sen_slope([*x, 5], [*(2 * v + 1 for v in x), -3758]) == pytest.approx(2.0)
+    assert stats.theil_sen_slope([3, 3, 3], [1, 2, 3]) is None
+
+
+def test_tactile_probe_reads_the_in_hand_offset_from_the_pads_observations():
+    """Mid-carry, the pads' images as the env observes them (uint8, as the demos store them) give the centre of
+    the part of the box's side on the pads, along world x, as the expert left it in the grasp."""
+    from tactile_probe import pads_offset_mm
+
+    from lerobot_policy_msci.envs.tactile_place import PAD_HALF_WIDTH, MsciTactilePlaceEnv
+    from lerobot_policy_msci.envs.tactile_place_expert import TactilePlaceExpert
+
+    env = MsciTactilePlaceEnv()
+    offsets = []
+    for seed in (1, 2):
+        env.reset(seed=seed)
+        expert = TactilePlaceExpert(np.random.default_rng(seed))
+        while expert.phase < 4:
+            observation = env.step(expert.act(env))[0]
+        pads = [
+            torch.from_numpy(observation["pixels"][name]).permute(2, 0, 1).float() / 255
+            for name in ("tactile_left", "tactile_right")
+        ]
+        in_hand = env.box_pose()[0][0] - env.hand_position()[0]
+        half_x = env.box_half_size[0]
+        patch = (max(in_hand - half_x, -PAD_HALF_WIDTH) + min(in_hand + half_x, PAD_HALF_WIDTH)) / 2
+        offsets.append(pads_offset_mm(*pads))
+        assert offsets[-1] == pytest.approx(1000 * patch, abs=1.5), seed
+    assert abs(offsets[0] - offsets[1]) > 3  # two different grasps, told apart
+    env.close()
+
+
+def test_tactile_probe_cross_validated_r2_tells_a_readable_target_from_noise():
+    from tactile_probe import ridge_cv_r2
+
+    rng = np.random.default_rng(0)
+    features = rng.normal(size=(200, 16))
+    readable = features @ rng.normal(size=16) + 0.1 * rng.normal(size=200)
+    assert ridge_cv_r2(features, readable) > 0.95
+    assert ridge_cv_r2(features, rng.normal(size=200)) < 0.1
+
+
 def test_touch_verdict_needs_more_successes_and_a_lower_offset_slope():
     """Touch helps only when vision + tactile succeeds more often beyond luck and carries less of the in-hand
     offset over (bootstrap); the lift target is checked for both inputs."""
@@ -953,6 +998,31 @@ def test_learning_curve_smoke_on_tactile_place_with_and_without_touch(tmp_path, 
     assert list((work / "train" / "touch_vision_only" / "seed0" / "checkpoints" / "000004").glob("stages_*"))
     with pytest.raises(SystemExit, match="no checkpoints"):
         tactile_place_stages.main([*stages[:3], "6", *stages[4:]])
+    # The probe of what the pads' tokens carry and what the actions use.
+    import tactile_probe
+
+    probe_out = tmp_path / "probe" / "probe.md"
+    probe = ["--smoke", "--work-dir", str(work), "--threads", "1", "--out", str(probe_out)]
+    assert tactile_probe.main(probe) == 0
+    probe_text = probe_out.read_text()
+    rows = {
+        line.split(" | ")[0].strip("| "): [cell.strip() for cell in line.strip("|").split("|")[3:]]
+        for line in probe_text.splitlines()
+        if line.startswith(("| touch_vision_tactile | 0 | 4 |", "| touch_vision_only | 0 | 4 |"))
+    }
+    # The pads' measures exist only with the pads; the own slope for both.
+    assert not any("n/a" in cell for cell in rows["touch_vision_tactile"])
+    assert rows["touch_vision_only"][:2] == ["n/a / n/a"] * 2 and rows["touch_vision_only"][3] == "n/a"
+    float(rows["touch_vision_only"][2])
+    probed = json.loads(probe_out.with_suffix(".json").read_text())
+    assert probed["demo_slope"] is not None
+    assert probe_out.with_name("probe_slopes.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    monkeypatch.setattr(
+        tactile_probe, "probe_checkpoint", lambda *args: pytest.fail("a probed checkpoint was probed again")
+    )
+    assert tactile_probe.main(probe) == 0
+    with pytest.raises(SystemExit, match="no complete checkpoints"):
+        tactile_probe.main([*probe, "--steps", "6"])
     # A run whose checkpoints are gone is taken from the earlier results, if they rolled out the same episodes.
     earlier = tmp_path / "stages_before.json"
     shutil.copy(stages_out.with_suffix(".json"), earlier)

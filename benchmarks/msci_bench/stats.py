@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import math
 import statistics
+from collections.abc import Sequence
+
+import numpy as np
 
 from msci_bench.overrides import policy_config
 from msci_bench.suites import MSCI_SIZE, Method
@@ -35,6 +38,17 @@ def one_sided_sign_p(wins: int, losses: int) -> float:
         raise ValueError(f"wins and losses must be counts (>= 0), got {wins} and {losses}")
     pairs = wins + losses
     return sum(math.comb(pairs, k) for k in range(wins, pairs + 1)) / 2**pairs
+
+
+def theil_sen_slope(x: Sequence[float], y: Sequence[float]) -> float | None:
+    """The Theil-Sen slope of y on x: the median of the slopes between all pairs of points whose x differ
+    (robust to outliers: a flung box lands metres away); None when no two x differ."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    i, j = np.triu_indices(len(x), k=1)
+    apart = x[i] != x[j]
+    if not apart.any():
+        return None
+    return float(np.median((y[j] - y[i])[apart] / (x[j] - x[i])[apart]))
 
 
 def percentile(values: list[float], q: float) -> float:
