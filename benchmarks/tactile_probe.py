@@ -10,7 +10,8 @@ encoding, a fresh initialisation of each run's config), on frames of its demos:
   the target's minus the box's offset in the hand), the in-hand offset the pads show (the mean of the two pads'
   centroids, in mm along world x) and the x of the last action of the chunk the policy generates there (the
   prior's noise drawn with the same seed for every generation of a frame). Two Theil-Sen slopes: "own", that x
-  on the pads' offset with every input as recorded (vision can show the offset too); "swapped", the change in
+  on the pads' offset with every input as recorded (a check that the policy follows the demos, not a test of
+  sensing: the state's hand x already holds the expert's put-down x there); "swapped", the change in
   that x when both pad images are replaced by another such frame's, on the change in the pads' offset: what
   the pads alone move. The demos' slope (the expert's action x on the pads' offset) is the reference; a policy
   that ignores the pads has a swapped slope of 0.
