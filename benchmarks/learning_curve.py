@@ -366,7 +366,7 @@ def drop_partial_checkpoints(run_dir: Path) -> int | None:
 def train_command(variant: Variant, seed: int, demos: Path, run_dir: Path, budget: Budget) -> list[str]:
     return [
         str(BIN / "lerobot-train"),
-        f"--dataset.repo_id=local/{budget.task}_curve",
+        f"--dataset.repo_id={demo_repo_id(budget.task)}",
         f"--dataset.root={demos}",
         *variant.base,
         *variant.train_args,
@@ -615,6 +615,11 @@ def curve_task(task: str, num_subtasks: int) -> str:
     return next(name for name, count in KITCHEN_SUBTASKS.items() if count == num_subtasks)
 
 
+def demo_repo_id(task: str) -> str:
+    """The repo id a work dir's demos are recorded, trained and read under."""
+    return f"local/{task}_curve"
+
+
 def record_demos(work: Path, budget: Budget) -> Path:
     """The work dir's demos, recorded once: into a temporary folder that becomes ``demos`` only when the
     recording has finished, with its settings beside it; a work dir whose demos were recorded with other
@@ -649,7 +654,7 @@ def record_demos(work: Path, budget: Budget) -> Path:
                 "--root",
                 str(partial),
                 "--repo-id",
-                f"local/{budget.task}_curve",
+                demo_repo_id(budget.task),
             ],
             work / "record.log",
             threads=1,

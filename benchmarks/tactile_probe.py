@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from learning_curve import checkpoints, is_complete_checkpoint
+from learning_curve import checkpoints, demo_repo_id, is_complete_checkpoint
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.policies.factory import make_pre_post_processors
 from msci_bench.results import command_line, header_lines, line_chart, write_results
@@ -41,7 +41,7 @@ from msci_bench.stats import theil_sen_slope
 from tqdm import tqdm
 from trunk_collapse import float_images
 
-from lerobot_policy_msci import MsciPolicy
+from lerobot_policy_msci import MsciConfig, MsciPolicy
 from lerobot_policy_msci.envs.configs import TACTILE_PLACE_TACTILE_FEATURES
 from lerobot_policy_msci.envs.tactile_place import BUMP_SPACING, TARGET_Y, TAXELS
 
@@ -91,11 +91,10 @@ def ridge_cv_r2(features: np.ndarray, target: np.ndarray) -> float:
     return float(1 - ((target - predicted) ** 2).sum() / ((target - target.mean()) ** 2).sum())
 
 
-def demo_frames(demos: Path, repo_id: str, touched: int, over_target: int, chunk: int) -> dict:
+def demo_frames(dataset: LeRobotDataset, touched: int, over_target: int, chunk: int) -> dict:
     """Shuffled (numpy seed 0) demo frames: ``touched`` with both pads touching the box, and ``over_target``
     with both touching and the hand over a target, each with the expert's action ``chunk - 1`` frames on
     (the time of the policy's last action of a chunk), which must lie in the same episode."""
-    dataset = LeRobotDataset(repo_id, root=demos)
     columns = dataset.hf_dataset.with_format("numpy")
     states = np.stack(columns["observation.state"])
     actions = np.stack(columns["action"])
@@ -220,15 +219,10 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--work-dir {args.work_dir}: no complete checkpoints (steps {args.steps or 'any'})")
     torch.set_num_threads(args.threads)
     first = next(iter(next(iter(runs.values())).values())) / "pretrained_model"
-    chunk = MsciPolicy.from_pretrained(first).config.n_action_steps
-    frames = demo_frames(
-        args.work_dir / "demos",
-        "local/tactile_place_curve",
-        args.touched_frames,
-        args.over_target_frames,
-        chunk,
-    )
-    camera_keys = LeRobotDataset("local/tactile_place_curve", root=args.work_dir / "demos").meta.camera_keys
+    chunk = MsciConfig.from_pretrained(first).n_action_steps
+    dataset = LeRobotDataset(demo_repo_id("tactile_place"), root=args.work_dir / "demos")
+    frames = demo_frames(dataset, args.touched_frames, args.over_target_frames, chunk)
+    camera_keys = dataset.meta.camera_keys
     demo_offsets = np.array([pads_offset_mm(f[LEFT], f[RIGHT]) for f in frames["over_target"]])
     demo_x_mm = np.array([1000 * float(f["later_action"][0]) for f in frames["over_target"]])
     demo_slope = theil_sen_slope(demo_offsets, demo_x_mm) if len(demo_x_mm) >= 3 else None

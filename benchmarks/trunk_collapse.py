@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from learning_curve import VARIANTS, variant_train_args
+from learning_curve import VARIANTS, demo_repo_id, variant_train_args
 from lerobot.datasets.factory import make_train_eval_datasets
 from lerobot.optim.factory import make_optimizer_and_scheduler
 from lerobot.policies import make_policy, make_pre_post_processors
@@ -191,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
                             name,
                             centred,
                             args.work_dir / "demos",
-                            f"local/{task}_curve",
+                            demo_repo_id(task),
                             budget,
                             seed,
                             Path(tmp) / "run",
